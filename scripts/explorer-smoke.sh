@@ -1,0 +1,107 @@
+#!/usr/bin/env bash
+# Smoke test of the explorer window: starts it under Xvfb, lets the demo run, takes a
+# screenshot, and checks that the process is alive, that dissolution stages advanced and that
+# the window is not black. Exits 0 with "skipped: …" where no X server can start.
+#
+# Usage:   scripts/explorer-smoke.sh [psdem arguments…]      (default: plain `psdem`)
+# Env:     PSDEM_BIN      the binary (default: $CARGO_TARGET_DIR or target, /release/psdem)
+#          SMOKE_SECONDS  how long the demo runs before the checks (default 30)
+#          SMOKE_OUT      where the screenshot and logs go (default: a new temp folder)
+#          SMOKE_DISPLAY  X display number (default 93)
+# Needs:   apt-get install -y xvfb x11-apps imagemagick mesa-vulkan-drivers
+# Xvfb runs without the Composite extension: with it the viewer asks for a transparent window
+# and every screenshot is black (see TESTING.md).
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+bin=${PSDEM_BIN:-${CARGO_TARGET_DIR:-target}/release/psdem}
+seconds=${SMOKE_SECONDS:-30}
+display_num=${SMOKE_DISPLAY:-93}
+out=${SMOKE_OUT:-$(mktemp -d -t psdem-smoke.XXXXXX)}
+mkdir -p "$out"
+
+say() { echo "explorer-smoke: $*"; }
+
+if ! command -v Xvfb >/dev/null 2>&1; then
+    say "skipped: no Xvfb (apt-get install -y xvfb x11-apps imagemagick mesa-vulkan-drivers)"
+    exit 0
+fi
+if [ ! -x "$bin" ]; then
+    say "FAIL: no explorer binary at $bin (build it with cargo build --release, or set PSDEM_BIN)"
+    exit 1
+fi
+
+xdg=$(mktemp -d -t psdem-xdg.XXXXXX)
+xpid=""
+apid=""
+cleanup() {
+    [ -n "$apid" ] && kill "$apid" 2>/dev/null
+    [ -n "$xpid" ] && kill "$xpid" 2>/dev/null
+    wait 2>/dev/null
+    rm -rf "$xdg"
+}
+trap cleanup EXIT
+
+Xvfb ":$display_num" -screen 0 1600x1000x24 -extension Composite -noreset -nolisten tcp \
+    >"$out/xvfb.log" 2>&1 &
+xpid=$!
+for _ in $(seq 50); do
+    [ -S "/tmp/.X11-unix/X$display_num" ] && break
+    kill -0 "$xpid" 2>/dev/null || break
+    sleep 0.1
+done
+if ! kill -0 "$xpid" 2>/dev/null || [ ! -S "/tmp/.X11-unix/X$display_num" ]; then
+    say "skipped: Xvfb could not start on :$display_num ($(tail -1 "$out/xvfb.log"))"
+    exit 0
+fi
+
+export DISPLAY=":$display_num" XDG_RUNTIME_DIR="$xdg" RUST_LOG="${RUST_LOG:-info}"
+# Repaint every frame, so the logged frame rate is what the window can sustain.
+export PSDEM_EXPLORER_CONTINUOUS=1
+"$bin" "$@" >"$out/explorer.log" 2>&1 &
+apid=$!
+say "started $bin $* (pid $apid) on :$display_num; running for ${seconds}s; output in $out"
+sleep "$seconds"
+
+status=0
+if kill -0 "$apid" 2>/dev/null; then
+    say "alive after ${seconds}s"
+else
+    wait "$apid"
+    say "FAIL: the explorer exited early (exit code $?); its log:"
+    tail -30 "$out/explorer.log"
+    apid=""
+    exit 1
+fi
+
+if command -v xwd >/dev/null 2>&1 && command -v convert-im6.q16 >/dev/null 2>&1; then
+    xwd -root -silent | convert-im6.q16 xwd:- "$out/explorer.png"
+    mean=$(convert-im6.q16 "$out/explorer.png" -colorspace Gray -format '%[fx:mean]' info:)
+    say "screenshot $out/explorer.png (mean brightness $mean)"
+    if awk "BEGIN { exit !($mean < 0.01) }"; then
+        say "FAIL: the screenshot is black (is Composite disabled? is a Vulkan driver installed?)"
+        status=1
+    fi
+else
+    say "no screenshot: xwd or convert-im6.q16 missing (apt-get install x11-apps imagemagick)"
+fi
+
+# The explorer logs "explorer: … stage=N …" every few seconds.
+stats=$(grep -a 'explorer: ' "$out/explorer.log" || true)
+if [ -z "$stats" ]; then
+    say "FAIL: no progress lines in the log; its end:"
+    tail -30 "$out/explorer.log"
+    exit 1
+fi
+stage_of() { sed -n 's/.* stage=\([0-9]*\) .*/\1/p'; }
+first=$(echo "$stats" | head -1 | stage_of)
+last=$(echo "$stats" | tail -1 | stage_of)
+say "last progress line: $(echo "$stats" | tail -1 | sed 's/.*explorer: //')"
+if [ "${last:-0}" -gt "${first:-0}" ] || { [ "${last:-0}" -gt 0 ] && echo "$stats" | tail -1 | grep -q 'done=true'; }; then
+    say "stages advanced: $first -> $last"
+else
+    say "FAIL: stages did not advance ($first -> $last); try a longer SMOKE_SECONDS"
+    status=1
+fi
+[ "$status" -eq 0 ] && say "ok"
+exit "$status"

@@ -1,0 +1,96 @@
+//! `psdem bench`: particle-steps per second on a scene, the measure of speed.
+//!
+//! Reads the scene (optionally with its grains from a CSV packing), runs `relax` untimed steps,
+//! then times `steps` steps of the bare integrator (no protocol, no measurement, no logging),
+//! on a rayon pool of `threads` threads.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use crate::math::{D2, D3, Dim};
+use crate::scene::{Scene, build_world, read_csv};
+
+/// Benchmark settings.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Grains from this CSV instead of the scene's own source.
+    pub grains: Option<std::path::PathBuf>,
+    /// Untimed steps first.
+    pub relax: u64,
+    /// Timed steps.
+    pub steps: u64,
+    /// Threads (≥ 1).
+    pub threads: usize,
+}
+
+/// What a benchmark measured.
+#[derive(Clone, Debug)]
+pub struct BenchResult {
+    /// Grains.
+    pub grains: usize,
+    /// Timed steps.
+    pub steps: u64,
+    /// Seconds of the timed part.
+    pub seconds: f64,
+    /// Grains × steps / seconds.
+    pub particle_steps_per_s: f64,
+    /// Grain–grain contacts at the end.
+    pub contacts: usize,
+    /// Neighbour-list rebuilds during the timed part.
+    pub rebuilds: u64,
+    /// Kinetic energy at the end (J), to compare states with another code.
+    pub kinetic_energy: f64,
+    /// Time step (s).
+    pub dt: f64,
+    /// Per-stage seconds of the timed part: integrate, neighbours, contacts, walls.
+    pub stage_seconds: [f64; 4],
+}
+
+/// Run the benchmark.
+pub fn bench(scene: &Scene, opts: &BenchOptions) -> Result<BenchResult> {
+    let rows = match &opts.grains {
+        Some(p) => Some(read_csv(p, scene.file.dim as usize).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .context("cannot start the thread pool")?;
+    pool.install(|| match scene.file.dim {
+        2 => bench_dim::<D2>(scene, rows.as_deref(), opts),
+        _ => bench_dim::<D3>(scene, rows.as_deref(), opts),
+    })
+}
+
+fn bench_dim<D: Dim>(scene: &Scene, rows: Option<&[[f64; 4]]>, opts: &BenchOptions) -> Result<BenchResult> {
+    let mut world = build_world::<D>(scene, rows)?;
+    world.parallel = opts.threads > 1;
+    for _ in 0..opts.relax {
+        world.step();
+    }
+    let (times0, rebuilds0) = (world.times, world.rebuilds);
+    let start = Instant::now();
+    for _ in 0..opts.steps {
+        world.step();
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let t = world.times;
+    let n = world.grains.len();
+    Ok(BenchResult {
+        grains: n,
+        steps: opts.steps,
+        seconds,
+        particle_steps_per_s: n as f64 * opts.steps as f64 / seconds.max(1e-12),
+        contacts: world.balance(1.0).contacts,
+        rebuilds: world.rebuilds - rebuilds0,
+        kinetic_energy: world.grains.kinetic_energy(),
+        dt: world.dt,
+        stage_seconds: [
+            t.integrate - times0.integrate,
+            t.neighbours - times0.neighbours,
+            t.contacts - times0.contacts,
+            t.walls - times0.walls,
+        ],
+    })
+}

@@ -1,0 +1,206 @@
+//! The `psdem` command line: thin; the work is in the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use psdem::bench::{BenchOptions, bench};
+use psdem::runner::{RunOptions, run};
+use psdem::scene::{Scene, find_scene};
+
+/// Discrete element simulation of pressure-solution grain dissolution, watched in Rerun.
+///
+/// With no command, opens the live explorer on the teaching demo (or, in a build without the
+/// viewer, runs the demo headless).
+#[derive(Parser, Debug)]
+#[command(name = "psdem", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run a scene headless: recordings/NAME.rrd, NAME.metrics.csv, NAME.summary.json.
+    Run {
+        /// Scene file, or the name of a preset in assets/scenes/ (e.g. demo-2d).
+        scene: String,
+        /// Output recording (metrics and summary go beside it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Threads (0 = all cores); results do not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Override a scene value, e.g. --set dissolution.beta=2 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Write no .rrd (metrics and summary only).
+        #[arg(long)]
+        no_record: bool,
+        /// Neither read nor write the compacted-packing checkpoint.
+        #[arg(long)]
+        no_cache: bool,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Validate a scene without running it.
+    Check {
+        /// Scene file or preset name.
+        scene: String,
+        /// Override a scene value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Particle-steps per second of the bare integrator on a scene.
+    Bench {
+        /// Scene file or preset name (e.g. assets/scenes/bench-2d.toml).
+        scene: String,
+        /// Take the grains from this CSV packing (x,y,z,r).
+        #[arg(long)]
+        grains: Option<PathBuf>,
+        /// Untimed steps first.
+        #[arg(long, default_value_t = 5000)]
+        relax: u64,
+        /// Timed steps.
+        #[arg(long, default_value_t = 20000)]
+        steps: u64,
+        /// Threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
+    /// Open the live explorer on a scene.
+    Explore {
+        /// Scene file or preset name.
+        #[arg(default_value = "demo-2d")]
+        scene: String,
+        /// Override a scene value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Stiff and extreme cases: each must run stably or stop with a clear error.
+    StressTest {
+        /// Grains per case (3D cases take half).
+        #[arg(long, default_value_t = 300)]
+        grains: usize,
+        /// Step budget per case (a case still running after it counts as a hang).
+        #[arg(long, default_value_t = 2_000_000)]
+        steps: u64,
+    },
+    /// Open a recording in the viewer.
+    View {
+        /// The .rrd file.
+        file: PathBuf,
+    },
+}
+
+fn load(scene: &str, sets: &[String]) -> Result<Scene> {
+    let path = find_scene(scene);
+    Ok(Scene::load(&path, sets)?)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        None => default_job(),
+        Some(Command::Run { scene, out, threads, sets, no_record, no_cache, quiet }) => {
+            let scene = load(&scene, &sets)?;
+            let stop = Arc::new(AtomicBool::new(false));
+            let s = stop.clone();
+            ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
+            let opts = RunOptions { out, threads, no_record, no_cache, progress: !quiet };
+            let summary = run(scene, &opts, &stop)?;
+            println!("{}", psdem::runner::summary_table(&summary));
+            Ok(if summary.interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+        }
+        Some(Command::Check { scene, sets }) => {
+            let s = load(&scene, &sets)?;
+            let n = s.grain_inits(None)?.len();
+            println!("{}: valid ({}D, {n} grains, protocol: {})", s.origin, s.file.dim, protocol_name(&s));
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Bench { scene, grains, relax, steps, threads }) => {
+            let scene = load(&scene, &[])?;
+            let r = bench(&scene, &BenchOptions { grains, relax, steps, threads })?;
+            let [i, n, c, w] = r.stage_seconds;
+            println!(
+                "scene={} grains={} steps={} threads={threads} dt={:.4e} contacts={} rebuilds={} ke={:.3e} seconds={:.3}",
+                scene.name, r.grains, r.steps, r.dt, r.contacts, r.rebuilds, r.kinetic_energy, r.seconds
+            );
+            println!("stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} walls={w:.3}");
+            println!("particle_steps_per_s={:.4e}", r.particle_steps_per_s);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::StressTest { grains, steps }) => {
+            let results = psdem::stress::stress_test(grains, steps);
+            println!("{:<36} {:>8} {:>10} {:>8}  outcome", "case", "seconds", "overlap/R", "ΔM/M0");
+            for r in &results {
+                println!(
+                    "{:<36} {:>8.1} {:>10.2e} {:>8.3}  {}{}",
+                    r.name, r.seconds, r.max_overlap_ratio, r.mass_loss, if r.handled { "" } else { "NOT HANDLED: " }, r.outcome
+                );
+            }
+            let ok = results.iter().filter(|r| r.handled).count();
+            println!("stress-test: {ok} of {} cases handled", results.len());
+            Ok(if ok == results.len() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        Some(Command::Explore { scene, sets }) => explore(load(&scene, &sets)?),
+        Some(Command::View { file }) => view(file),
+    }
+}
+
+fn protocol_name(s: &Scene) -> &'static str {
+    if s.paper().is_some() { "paper" } else { "free run" }
+}
+
+#[cfg(feature = "viewer")]
+fn default_job() -> Result<ExitCode> {
+    explore(load("demo-2d", &[])?)
+}
+
+#[cfg(not(feature = "viewer"))]
+fn default_job() -> Result<ExitCode> {
+    let scene = load("demo-2d", &[])?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
+    let summary = run(scene, &RunOptions { progress: true, ..Default::default() }, &stop)?;
+    println!("{}", psdem::runner::summary_table(&summary));
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(feature = "viewer")]
+fn explore(scene: Scene) -> Result<ExitCode> {
+    psdem::explore::explore_scene(scene)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(not(feature = "viewer"))]
+fn explore(_scene: Scene) -> Result<ExitCode> {
+    anyhow::bail!("this psdem was built without the viewer (--no-default-features); rebuild with the default features to explore")
+}
+
+#[cfg(feature = "viewer")]
+fn view(file: PathBuf) -> Result<ExitCode> {
+    psdem::explore::view_file(&file)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(not(feature = "viewer"))]
+fn view(_file: PathBuf) -> Result<ExitCode> {
+    anyhow::bail!("this psdem was built without the viewer (--no-default-features); rebuild with the default features to view recordings")
+}

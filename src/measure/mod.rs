@@ -1,0 +1,41 @@
+//! Measurements of a packing, as pure functions over slices, generic over [`Dim`].
+//!
+//! - [`porosity`]: porosity of a measurement circle (sphere) and of the wall box;
+//! - [`coordination`](mod@coordination): global and local coordination, with and without rattlers;
+//! - [`stress`]: the contact (Love–Weber) stress tensor and the stress ratio K0;
+//! - [`fabric`]: fabric tensor and the 2D Rothenburg–Bathurst anisotropies;
+//! - [`histogram`](mod@histogram): fixed-width histograms of sizes and forces;
+//! - [`strain`]: the γmax field of the displacement since dissolution began;
+//! - [`bands`]: shear-band detection on that field (angle, thickness, count);
+//! - [`scalars`]: mass loss, unbalanced-force ratio, inertial number.
+//!
+//! Conventions: compression positive for stress; extension positive for strain, with
+//! tensorial shear components (`εxy = γ/2`); angles in degrees from the horizontal `+x`;
+//! the vertical is `D::VERTICAL`. Each function runs in O(N) or O(N log N).
+//!
+//! [`Dim`]: crate::math::Dim
+
+pub mod bands;
+mod cells;
+pub mod coordination;
+pub mod fabric;
+pub mod histogram;
+pub mod porosity;
+pub mod scalars;
+pub mod strain;
+pub mod stress;
+
+pub use bands::{Band, BandOptions, BandReport, detect_bands, detect_bands_with, find_bands};
+pub use coordination::{Coordination, contacts_per_grain, coordination, region_coordination};
+pub use fabric::{Fabric2, deviatoric_anisotropy_3d, fabric_2d, fabric_tensor};
+pub use histogram::{Histogram, histogram};
+pub use porosity::{
+    box_porosity, circle_overlap_area, grain_region_overlap, region_porosity, sphere_overlap_volume,
+};
+pub use scalars::{
+    contact_force_magnitude, inertial_number, mass_loss, unbalanced_force_ratio, wall_normal_force,
+};
+pub use strain::{StrainGrid, grain_max_shear, max_shear_strain, strain_field, strain_tensors};
+pub use stress::{
+    Tensor3, contact_stress, force_on_j, mean_stress, stress_ratio_from_tensor, symmetric,
+};

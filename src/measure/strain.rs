@@ -1,0 +1,470 @@
+//! The strain field of the displacement accumulated since dissolution began.
+//!
+//! **Definition.** For each grain `i`, the best-fit affine map of its neighbourhood (the
+//! grains whose *reference* centres lie within `neighbourhood` of its own, ≈ 3 mean
+//! diameters) is `F = (Σ x Xᵀ)(Σ X Xᵀ)⁻¹`, with `X = Xj − Xi` the reference and
+//! `x = xj − xi` the current relative positions (unweighted least squares; rigid
+//! translation drops out). The small-strain tensor is `ε = sym(F) − I`, extension positive,
+//! with *tensorial* shear components: a simple shear `ux = γ y` gives `εxy = γ/2`. The
+//! maximum shear strain in the plane of axes `(a, b)` is the radius of Mohr's circle,
+//! `γmax = √(((εaa − εbb)/2)² + εab²)` (REFERENCE §5), so that simple shear gives
+//! `γmax = γ/2`; a rigid rotation gives `sym(R) − I = (cos θ − 1) I` in the plane, hence 0.
+//! A grain whose neighbourhood is degenerate (fewer than DIM neighbours, or collinear /
+//! coplanar ones) has no strain. Removed grains (radius ≤ 0) are ignored.
+//!
+//! **Grid.** [`strain_field`] averages γmax per cell of a regular grid spanning the box in
+//! the plane `x`–vertical, and fills cells holding no grain centre from the nearest filled
+//! cell up to about a grain diameter away, so the image has no holes inside the packing
+//! while cells beyond its free surface stay NaN. In 3D only grains within a slab of
+//! ±`neighbourhood` about the mid-plane `y = (lo.y + hi.y)/2` are rasterised; their fits
+//! still use all their 3D neighbours.
+
+use std::collections::VecDeque;
+
+use glam::{DMat3, DVec3};
+
+use crate::math::{Dim, VectorOps};
+
+use super::cells::CellList;
+use super::stress::Tensor3;
+
+/// γmax rasterised on a regular grid in a vertical plane.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StrainGrid {
+    /// Cells along the grid's x axis.
+    pub nx: usize,
+    /// Cells along the grid's y axis (the vertical).
+    pub ny: usize,
+    /// World coordinates of the grid's lower-left corner (along `plane`).
+    pub origin: [f64; 2],
+    /// Cell size along the grid's x and y (m).
+    pub cell: [f64; 2],
+    /// γmax per cell, row-major, row 0 at the lowest vertical coordinate; NaN where no grain.
+    pub values: Vec<f64>,
+    /// World axes of the grid's x and y: `[0, 1]` in 2D, `[0, 2]` in 3D.
+    pub plane: [usize; 2],
+    /// 3D: the mid-plane coordinate along axis 1 through which the slice is taken.
+    pub slice_coord: Option<f64>,
+}
+
+impl StrainGrid {
+    /// Value of cell `(ix, iy)`.
+    #[inline]
+    pub fn get(&self, ix: usize, iy: usize) -> f64 {
+        self.values[iy * self.nx + ix]
+    }
+
+    /// World coordinates (along `plane`) of the centre of cell `(ix, iy)`.
+    #[inline]
+    pub fn centre(&self, ix: usize, iy: usize) -> [f64; 2] {
+        [
+            self.origin[0] + (ix as f64 + 0.5) * self.cell[0],
+            self.origin[1] + (iy as f64 + 0.5) * self.cell[1],
+        ]
+    }
+
+    /// Width and height of the grid (m).
+    pub fn extent(&self) -> [f64; 2] {
+        [self.nx as f64 * self.cell[0], self.ny as f64 * self.cell[1]]
+    }
+
+    /// Bilinear interpolation at world point `p` (along `plane`); `None` outside the grid or
+    /// next to a NaN cell.
+    pub fn sample(&self, p: [f64; 2]) -> Option<f64> {
+        if self.nx == 0 || self.ny == 0 {
+            return None;
+        }
+        let fx = (p[0] - self.origin[0]) / self.cell[0] - 0.5;
+        let fy = (p[1] - self.origin[1]) / self.cell[1] - 0.5;
+        let inside = |f: f64, n: usize| f >= -0.5 && f <= n as f64 - 0.5;
+        if !inside(fx, self.nx) || !inside(fy, self.ny) {
+            return None;
+        }
+        let (fx, fy) = (
+            fx.clamp(0.0, (self.nx - 1) as f64),
+            fy.clamp(0.0, (self.ny - 1) as f64),
+        );
+        let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.nx - 1), (y0 + 1).min(self.ny - 1));
+        let (tx, ty) = (fx - x0 as f64, fy - y0 as f64);
+        let bottom = self.get(x0, y0) * (1.0 - tx) + self.get(x1, y0) * tx;
+        let top = self.get(x0, y1) * (1.0 - tx) + self.get(x1, y1) * tx;
+        let v = bottom * (1.0 - ty) + top * ty;
+        v.is_finite().then_some(v)
+    }
+}
+
+/// Maximum shear strain in the plane of axes `plane`: `√(((εaa − εbb)/2)² + εab²)`.
+pub fn max_shear_strain(eps: &Tensor3, plane: [usize; 2]) -> f64 {
+    let [a, b] = plane;
+    (0.25 * (eps[a][a] - eps[b][b]).powi(2) + eps[a][b].powi(2)).sqrt()
+}
+
+/// Outer product `u vᵀ` as a matrix.
+#[inline]
+fn outer(u: DVec3, v: DVec3) -> DMat3 {
+    DMat3::from_cols(u * v.x, u * v.y, u * v.z)
+}
+
+/// Small strain `sym(F) − I` of the best-fit affine map around grain `i`, or `None` for a
+/// degenerate neighbourhood.
+fn fit_strain<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    cells: &CellList<D>,
+    i: usize,
+    radius: f64,
+) -> Option<Tensor3> {
+    let (mut a, mut b, mut n) = (DMat3::ZERO, DMat3::ZERO, 0usize);
+    let r2 = radius * radius;
+    cells.for_each_near(ref_pos[i], |j| {
+        let big_x = ref_pos[j] - ref_pos[i];
+        if j != i && big_x.length_squared() <= r2 {
+            // Scaled by the radius so the conditioning test below is unit-free.
+            let xr = DVec3::from_array(D::to_xyz(big_x)) / radius;
+            let xc = DVec3::from_array(D::to_xyz(pos[j] - pos[i])) / radius;
+            a += outer(xr, xr);
+            b += outer(xc, xr);
+            n += 1;
+        }
+    });
+    let trace = a.x_axis.x + a.y_axis.y + a.z_axis.z;
+    if D::DIM == 2 {
+        // The out-of-plane axis maps to itself.
+        a.z_axis.z = 1.0;
+        b.z_axis.z = 1.0;
+    }
+    let scale = (trace / D::DIM as f64).powi(D::DIM as i32);
+    if n < D::DIM || a.determinant() <= 1e-6 * scale {
+        return None;
+    }
+    let f = b * a.inverse();
+    let mut eps = [[0.0; 3]; 3];
+    for (r, row) in eps.iter_mut().enumerate() {
+        for (c, e) in row.iter_mut().enumerate() {
+            *e = 0.5 * (f.col(c)[r] + f.col(r)[c]) - if r == c { 1.0 } else { 0.0 };
+        }
+    }
+    Some(eps)
+}
+
+/// Strain tensors of the grains chosen by `select` (None elsewhere and where degenerate).
+fn strains_where<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+    select: impl Fn(usize) -> bool,
+) -> Vec<Option<Tensor3>> {
+    let n = ref_pos.len().min(pos.len()).min(radius.len());
+    let present = |k: usize| k < n && radius[k] > 0.0;
+    let cells = CellList::<D>::new(&ref_pos[..n], present, neighbourhood);
+    (0..n)
+        .map(|i| {
+            let wanted = present(i) && select(i) && neighbourhood > 0.0;
+            if wanted {
+                fit_strain(ref_pos, pos, &cells, i, neighbourhood)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Small-strain tensor of every grain (3×3, zero out-of-plane row in 2D), from the best-fit
+/// affine map of its neighbours within `neighbourhood` in the reference configuration.
+pub fn strain_tensors<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+) -> Vec<Option<Tensor3>> {
+    strains_where::<D>(ref_pos, pos, radius, neighbourhood, |_| true)
+}
+
+/// γmax of every grain in the plane `x`–vertical (NaN where there is no fit).
+pub fn grain_max_shear<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+) -> Vec<f64> {
+    let plane = [0, D::VERTICAL];
+    let eps = strain_tensors::<D>(ref_pos, pos, radius, neighbourhood);
+    eps.iter()
+        .map(|e| e.map_or(f64::NAN, |e| max_shear_strain(&e, plane)))
+        .collect()
+}
+
+/// An empty grid over `[lo, hi]` in `plane`, `cells_across` cells across the horizontal and
+/// near-square cells.
+fn empty_grid(lo: [f64; 2], hi: [f64; 2], cells_across: usize, plane: [usize; 2]) -> StrainGrid {
+    let ext = [hi[0] - lo[0], hi[1] - lo[1]];
+    let mut grid = StrainGrid {
+        origin: lo,
+        plane,
+        ..StrainGrid::default()
+    };
+    if !(ext[0] > 0.0 && ext[1] > 0.0) || cells_across == 0 {
+        return grid;
+    }
+    grid.nx = cells_across;
+    grid.ny = ((ext[1] / (ext[0] / cells_across as f64)).round() as usize).max(1);
+    grid.cell = [ext[0] / grid.nx as f64, ext[1] / grid.ny as f64];
+    grid.values = vec![f64::NAN; grid.nx * grid.ny];
+    grid
+}
+
+/// Average `(point, value)` samples per cell; cells without samples stay NaN.
+fn average_into(grid: &mut StrainGrid, samples: impl Iterator<Item = ([f64; 2], f64)>) {
+    let mut sum = vec![0.0; grid.values.len()];
+    let mut count = vec![0u32; grid.values.len()];
+    for (p, v) in samples {
+        let fx = ((p[0] - grid.origin[0]) / grid.cell[0]).floor();
+        let fy = ((p[1] - grid.origin[1]) / grid.cell[1]).floor();
+        if fx < 0.0 || fy < 0.0 || fx >= grid.nx as f64 || fy >= grid.ny as f64 || !v.is_finite() {
+            continue;
+        }
+        let k = fy as usize * grid.nx + fx as usize;
+        sum[k] += v;
+        count[k] += 1;
+    }
+    for ((v, s), c) in grid.values.iter_mut().zip(sum).zip(count) {
+        if c > 0 {
+            *v = s / c as f64;
+        }
+    }
+}
+
+/// Fill NaN cells from the nearest filled cell (8-connected breadth-first search from all
+/// filled cells at once), at most `max_steps` cells away.
+fn fill_holes(grid: &mut StrainGrid, max_steps: usize) {
+    let (nx, ny) = (grid.nx, grid.ny);
+    let mut dist = vec![usize::MAX; nx * ny];
+    let mut queue = VecDeque::new();
+    for (k, v) in grid.values.iter().enumerate() {
+        if v.is_finite() {
+            dist[k] = 0;
+            queue.push_back(k);
+        }
+    }
+    while let Some(k) = queue.pop_front() {
+        if dist[k] >= max_steps {
+            continue;
+        }
+        let (x, y) = ((k % nx) as isize, (k / nx) as isize);
+        for (dx, dy) in NEIGHBOURS_8 {
+            let (u, w) = (x + dx, y + dy);
+            if u < 0 || w < 0 || u >= nx as isize || w >= ny as isize {
+                continue;
+            }
+            let m = w as usize * nx + u as usize;
+            if dist[m] == usize::MAX {
+                dist[m] = dist[k] + 1;
+                grid.values[m] = grid.values[k];
+                queue.push_back(m);
+            }
+        }
+    }
+}
+
+/// Offsets of the 8 neighbours of a grid cell.
+pub(crate) const NEIGHBOURS_8: [(isize, isize); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+/// The γmax field of the displacement from `ref_pos` to `pos`, rasterised over the box
+/// `[lo, hi]` in the plane `x`–vertical with `cells_across` cells across the horizontal (see
+/// the module docs for the definition). In 3D the slice is the slab `|y − y_mid| ≤
+/// neighbourhood`.
+pub fn strain_field<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    lo: D::Vector,
+    hi: D::Vector,
+    cells_across: usize,
+    neighbourhood: f64,
+) -> StrainGrid {
+    let plane = [0, D::VERTICAL];
+    let corner = |v: D::Vector| [D::get(v, plane[0]), D::get(v, plane[1])];
+    let mut grid = empty_grid(corner(lo), corner(hi), cells_across, plane);
+    let slice = (D::DIM == 3).then(|| 0.5 * (D::get(lo, 1) + D::get(hi, 1)));
+    grid.slice_coord = slice;
+    if grid.values.is_empty() {
+        return grid;
+    }
+    let in_slab = |k: usize| slice.is_none_or(|y| (D::get(pos[k], 1) - y).abs() <= neighbourhood);
+    let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, in_slab);
+    let samples = eps
+        .iter()
+        .enumerate()
+        .filter_map(|(k, e)| e.map(|e| (corner(pos[k]), max_shear_strain(&e, plane))));
+    average_into(&mut grid, samples);
+    let d_max = 2.0 * radius.iter().copied().fold(0.0, f64::max);
+    let steps = (d_max / grid.cell[0].min(grid.cell[1])).ceil() as usize + 1;
+    fill_holes(&mut grid, steps);
+    grid
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{D2, D3};
+    use glam::{DVec2, DVec3};
+
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// A jittered square arrangement of unit-diameter grains filling `[0, n]²`.
+    fn packing_2d(n: usize) -> (Vec<DVec2>, Vec<f64>) {
+        let mut r = rng(7);
+        let pos = (0..n * n)
+            .map(|k| {
+                let (x, y) = ((k % n) as f64 + 0.5, (k / n) as f64 + 0.5);
+                DVec2::new(x + 0.2 * (r() - 0.5), y + 0.2 * (r() - 0.5))
+            })
+            .collect();
+        (pos, vec![0.5; n * n])
+    }
+
+    fn field_2d(map: impl Fn(DVec2) -> DVec2) -> StrainGrid {
+        let (pos, radius) = packing_2d(30);
+        let current: Vec<DVec2> = pos.iter().map(|&p| map(p)).collect();
+        strain_field::<D2>(
+            &pos,
+            &current,
+            &radius,
+            DVec2::ZERO,
+            DVec2::splat(30.0),
+            15,
+            3.0,
+        )
+    }
+
+    #[test]
+    fn simple_shear_gives_half_gamma_everywhere() {
+        let gamma = 0.02;
+        let grid = field_2d(|p| DVec2::new(p.x + gamma * p.y, p.y));
+        assert_eq!((grid.nx, grid.ny), (15, 15));
+        assert!(
+            grid.values.iter().all(|v| (v - gamma / 2.0).abs() < 1e-12),
+            "{:?}",
+            grid.values
+        );
+    }
+
+    #[test]
+    fn rotation_and_isotropic_compression_give_no_shear() {
+        let t: f64 = 0.01;
+        let rot =
+            field_2d(|p| DVec2::new(t.cos() * p.x - t.sin() * p.y, t.sin() * p.x + t.cos() * p.y));
+        assert!(rot.values.iter().all(|v| v.abs() < 1e-12));
+        let comp = field_2d(|p| p * 0.98);
+        assert!(comp.values.iter().all(|v| v.abs() < 1e-12));
+    }
+
+    #[test]
+    fn strain_tensor_convention() {
+        let (pos, radius) = packing_2d(10);
+        let current: Vec<DVec2> = pos
+            .iter()
+            .map(|p| DVec2::new(p.x * 1.01, p.y + 0.04 * p.x))
+            .collect();
+        let eps = strain_tensors::<D2>(&pos, &current, &radius, 3.0);
+        let e = eps[55].expect("interior grain has a fit");
+        assert!((e[0][0] - 0.01).abs() < 1e-12 && e[1][1].abs() < 1e-12);
+        assert!((e[0][1] - 0.02).abs() < 1e-12 && e[2][2].abs() < 1e-12);
+        let g = grain_max_shear::<D2>(&pos, &current, &radius, 3.0);
+        assert!((g[55] - (0.005f64.powi(2) + 0.02f64.powi(2)).sqrt()).abs() < 1e-12);
+        // A lone grain has no fit.
+        assert!(strain_tensors::<D2>(&pos[..1], &current[..1], &radius[..1], 3.0)[0].is_none());
+    }
+
+    #[test]
+    fn free_surface_stays_empty_and_holes_are_filled() {
+        // Grains fill only the lower half of the box; one interior grain is removed.
+        let (pos, mut radius) = packing_2d(20);
+        radius[10 * 20 / 2 + 5] = 0.0;
+        let grid = strain_field::<D2>(
+            &pos,
+            &pos,
+            &radius,
+            DVec2::ZERO,
+            DVec2::new(20.0, 40.0),
+            40,
+            3.0,
+        );
+        assert_eq!((grid.nx, grid.ny), (40, 80));
+        for iy in 0..grid.ny {
+            for ix in 0..grid.nx {
+                let y = grid.centre(ix, iy)[1];
+                if y < 20.0 {
+                    assert!(grid.get(ix, iy).abs() < 1e-12, "hole at {ix} {iy}");
+                } else if y > 25.0 {
+                    assert!(grid.get(ix, iy).is_nan());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn three_d_slice_reports_the_xz_plane() {
+        let (n, mut r) = (12, rng(3));
+        let pos: Vec<DVec3> = (0..n * n * n)
+            .map(|k| {
+                let c = DVec3::new((k % n) as f64, ((k / n) % n) as f64, (k / (n * n)) as f64);
+                c + DVec3::splat(0.5) + DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.2
+            })
+            .collect();
+        let radius = vec![0.5; pos.len()];
+        let (lo, hi) = (DVec3::ZERO, DVec3::splat(n as f64));
+        let gamma = 0.01;
+        let xz: Vec<DVec3> = pos
+            .iter()
+            .map(|p| DVec3::new(p.x + gamma * p.z, p.y, p.z))
+            .collect();
+        let grid = strain_field::<D3>(&pos, &xz, &radius, lo, hi, 6, 3.0);
+        assert_eq!(grid.plane, [0, 2]);
+        assert_eq!(grid.slice_coord, Some(6.0));
+        assert!(grid.values.iter().all(|v| (v - gamma / 2.0).abs() < 1e-12));
+        // Shear in the x–y plane has no x–z component.
+        let xy: Vec<DVec3> = pos
+            .iter()
+            .map(|p| DVec3::new(p.x + gamma * p.y, p.y, p.z))
+            .collect();
+        let grid = strain_field::<D3>(&pos, &xy, &radius, lo, hi, 6, 3.0);
+        assert!(grid.values.iter().all(|v| v.abs() < 1e-12));
+    }
+
+    #[test]
+    fn bilinear_sampling() {
+        let grid = StrainGrid {
+            nx: 2,
+            ny: 2,
+            origin: [0.0, 0.0],
+            cell: [1.0, 1.0],
+            values: vec![0.0, 1.0, 2.0, 3.0],
+            plane: [0, 1],
+            slice_coord: None,
+        };
+        assert_eq!(grid.sample([1.0, 1.0]), Some(1.5));
+        assert_eq!(grid.sample([0.5, 0.5]), Some(0.0));
+        assert_eq!(grid.sample([0.2, 0.5]), Some(0.0));
+        assert_eq!(grid.sample([2.5, 0.5]), None);
+    }
+}

@@ -1,0 +1,122 @@
+//! Contact laws, damping and the time step.
+//!
+//! Each contact law is a named style chosen by the scene (`style = "linear"` or
+//! `style = "hertz_mindlin"`) with a pure single-pair function, [`pair_force`], that the step
+//! loop and the tests call alike (in the manner of LAMMPS's `pair_style` and `single()`).
+
+pub mod contact;
+mod timestep;
+
+pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law, wall_force};
+pub use timestep::{critical_time_step, rayleigh_time_step};
+
+use serde::{Deserialize, Serialize};
+
+/// The normal/tangential force law between grains (and between grains and walls).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "style", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ContactLaw {
+    /// Linear springs: F_n = k_n δ, incremental tangential spring k_s (REFERENCE §2).
+    Linear {
+        /// Normal stiffness (N/m).
+        kn: f64,
+        /// Tangential (shear) stiffness (N/m).
+        ks: f64,
+    },
+    /// Hertz normal force with Mindlin's no-slip tangential stiffness (REFERENCE §2).
+    HertzMindlin {
+        /// Shear modulus G of the grains (Pa).
+        shear_modulus: f64,
+        /// Poisson's ratio ν.
+        poisson: f64,
+    },
+}
+
+/// Dissipation: viscous dashpots at contacts and local non-viscous (Cundall) damping.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Damping {
+    /// Normal coefficient of restitution of a binary impact (0 < e ≤ 1; 1 = no dashpot). Sets
+    /// the normal dashpot from the pair's mass and stiffness.
+    pub restitution: f64,
+    /// Alternative to `restitution`: a mass-proportional normal dashpot, F = −m* γ_n v_n
+    /// (LAMMPS `gran/hooke` convention, 1/s). 0 = unused.
+    pub gamma_n: f64,
+    /// Mass-proportional tangential dashpot γ_t (1/s), used with `gamma_n`.
+    pub gamma_t: f64,
+    /// Local non-viscous damping coefficient c: F_damp,k = −c |F_k| sign(v_k) (PFC's 0.7;
+    /// 0 = none). A relaxation device for quasi-static stages.
+    pub local: f64,
+}
+
+impl Default for Damping {
+    fn default() -> Self {
+        Self { restitution: 1.0, gamma_n: 0.0, gamma_t: 0.0, local: 0.0 }
+    }
+}
+
+/// Grain material and interaction parameters shared by all grains.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Density (kg/m³).
+    #[serde(default = "default_density")]
+    pub density: f64,
+    /// Grain–grain Coulomb friction coefficient μ.
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+    /// The contact law.
+    pub law: ContactLaw,
+    /// Dashpots and local damping.
+    #[serde(default)]
+    pub damping: Damping,
+}
+
+fn default_density() -> f64 {
+    2650.0
+}
+fn default_friction() -> f64 {
+    0.5
+}
+
+impl Material {
+    /// The paper's 2D material: linear springs k_n = k_s = 1e8 N/m, μ = 0.5, ρ = 2650.
+    pub fn paper_2d() -> Self {
+        Self {
+            density: 2650.0,
+            friction: 0.5,
+            law: ContactLaw::Linear { kn: 1e8, ks: 1e8 },
+            damping: Damping::default(),
+        }
+    }
+
+    /// The paper's 3D material: Hertz–Mindlin, G = 2.9 GPa, ν = 0.3, μ = 0.5, ρ = 2650.
+    pub fn paper_3d() -> Self {
+        Self {
+            density: 2650.0,
+            friction: 0.5,
+            law: ContactLaw::HertzMindlin { shear_modulus: 2.9e9, poisson: 0.3 },
+            damping: Damping::default(),
+        }
+    }
+
+    /// Young's modulus E = 2G(1 + ν) for Hertz–Mindlin (None for the linear law).
+    pub fn young_modulus(&self) -> Option<f64> {
+        match self.law {
+            ContactLaw::HertzMindlin { shear_modulus, poisson } => {
+                Some(2.0 * shear_modulus * (1.0 + poisson))
+            }
+            ContactLaw::Linear { .. } => None,
+        }
+    }
+}
+
+/// Damping ratio ζ of a linear spring–dashpot that gives restitution `e`:
+/// ζ = −ln e / √(π² + ln² e).
+pub fn damping_ratio(e: f64) -> f64 {
+    if e >= 1.0 {
+        return 0.0;
+    }
+    let l = e.max(1e-12).ln();
+    -l / (std::f64::consts::PI.powi(2) + l * l).sqrt()
+}

@@ -1,0 +1,212 @@
+//! Checkpoints of the compacted packing, so that runs differing only in dissolution settings
+//! (α, β, HR, stage size, target, zero lateral strain ↔ free surface, recording) skip
+//! formation and compaction.
+//!
+//! The cache key is a 64-bit FNV-1a hash of psdem's version and of every scene value that
+//! shapes the compacted packing: `dim`, `seed`, `[grains]` (and a CSV file's contents),
+//! `[material]`, `[box]`, `[time]` and the protocol's compaction settings (stress, growth,
+//! damping, tolerances, step cap, and whether compaction is isotropic). Checkpoints live in
+//! `recordings/cache/<scene>-<key>.json` (or `$PSDEM_CACHE`), one JSON file each; delete the
+//! folder to clear the cache. Restoring a checkpoint continues bit for bit as the run that wrote
+//! it would have.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::math::Dim;
+use crate::scene::{Boundary, GrainsSpec, Scene};
+use crate::world::{WallMode, World};
+
+/// A saved compacted packing.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The cache key it was saved under.
+    pub key: String,
+    /// Dimension.
+    pub dim: u8,
+    // Every float is stored as its IEEE-754 bit pattern: JSON integers round-trip exactly, so a
+    // restored run continues bit for bit.
+    id: Vec<u32>,
+    pos: Vec<[u64; 3]>,
+    vel: Vec<[u64; 3]>,
+    omega: Vec<[u64; 3]>,
+    radius: Vec<u64>,
+    radius0: Vec<u64>,
+    pair_i: Vec<u32>,
+    pair_j: Vec<u32>,
+    pair_ft: Vec<[u64; 3]>,
+    wall_pairs: Vec<(u32, u32)>,
+    wall_ft: Vec<[u64; 3]>,
+    walls: Vec<(u64, u64, WallMode)>,
+    force: Vec<[u64; 3]>,
+    torque: Vec<[u64; 3]>,
+    sum_fn: Vec<u64>,
+    pair_fn: Vec<u64>,
+    wall_fn: Vec<u64>,
+    wall_state: Vec<(u64, u64, usize)>,
+    dt: u64,
+    time: u64,
+    steps: u64,
+}
+
+fn b3(v: [f64; 3]) -> [u64; 3] {
+    v.map(f64::to_bits)
+}
+fn f3(v: [u64; 3]) -> [f64; 3] {
+    v.map(f64::from_bits)
+}
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+fn floats(v: &[u64]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from_bits(x)).collect()
+}
+
+fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// The cache key of a scene's compacted packing (see the module documentation).
+pub fn checkpoint_key(scene: &Scene) -> String {
+    let f = &scene.file;
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut feed = |s: String| h = fnv1a(s.as_bytes(), fnv1a(b"|", h));
+    feed(env!("CARGO_PKG_VERSION").to_owned());
+    feed(format!("{}|{}", f.dim, f.seed));
+    feed(format!("{:?}", f.grains));
+    if let GrainsSpec::Csv { path } = &f.grains {
+        feed(std::fs::read_to_string(scene.resolve(path)).unwrap_or_default());
+    }
+    feed(format!("{:?}|{:?}|{:?}", f.material, f.domain, f.time));
+    if let Some(p) = scene.paper() {
+        feed(format!(
+            "{}|{}|{}|{}|{}|{}|{}|{}",
+            p.stress,
+            p.growth_steps,
+            p.relax_damping,
+            p.tolerance,
+            p.inertial_limit,
+            p.max_steps,
+            p.stress_tolerance,
+            p.boundary == Boundary::Isotropic
+        ));
+    }
+    format!("{h:016x}")
+}
+
+/// Where a scene's checkpoint lives.
+pub fn checkpoint_path(scene: &Scene) -> PathBuf {
+    let dir = std::env::var_os("PSDEM_CACHE").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("recordings/cache"));
+    dir.join(format!("{}-{}.json", scene.name, checkpoint_key(scene)))
+}
+
+impl Checkpoint {
+    /// Capture a world.
+    pub fn capture<D: Dim>(world: &World<D>, key: String) -> Self {
+        let g = &world.grains;
+        Self {
+            key,
+            dim: D::DIM as u8,
+            id: g.id.clone(),
+            pos: g.pos.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            vel: g.vel.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            omega: g.omega.iter().map(|&w| b3(D::ang_to_xyz(w))).collect(),
+            radius: bits(&g.radius),
+            radius0: bits(&g.radius0),
+            pair_i: world.pairs.i.clone(),
+            pair_j: world.pairs.j.clone(),
+            pair_ft: world.pairs.ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            wall_pairs: world.wall_pairs.clone(),
+            wall_ft: world.wall_ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            walls: world.walls.iter().map(|w| (w.position.to_bits(), w.velocity.to_bits(), w.mode)).collect(),
+            force: g.force.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            torque: g.torque.iter().map(|&w| b3(D::ang_to_xyz(w))).collect(),
+            sum_fn: bits(&g.sum_fn),
+            pair_fn: bits(&world.pairs.fn_),
+            wall_fn: bits(&world.wall_fn),
+            wall_state: world.walls.iter().map(|w| (w.force.to_bits(), w.stiffness.to_bits(), w.contacts)).collect(),
+            dt: world.dt.to_bits(),
+            time: world.time.to_bits(),
+            steps: world.steps,
+        }
+    }
+
+    /// Put the saved state into a world built from the same scene.
+    pub fn restore<D: Dim>(&self, world: &mut World<D>) -> Result<(), String> {
+        if self.dim as usize != D::DIM || self.walls.len() != world.walls.len() {
+            return Err("the checkpoint does not match the scene (dimension or walls)".into());
+        }
+        let n = self.pos.len();
+        let lens = [self.vel.len(), self.omega.len(), self.radius.len(), self.radius0.len(), self.id.len(), self.force.len(), self.torque.len(), self.sum_fn.len()];
+        let np = self.pair_i.len();
+        if lens.iter().any(|&l| l != n)
+            || [self.pair_j.len(), self.pair_ft.len(), self.pair_fn.len()].iter().any(|&l| l != np)
+            || self.wall_ft.len() != self.wall_pairs.len()
+            || self.wall_fn.len() != self.wall_pairs.len()
+            || self.wall_state.len() != self.walls.len()
+        {
+            return Err("the checkpoint is inconsistent (array lengths differ)".into());
+        }
+        if self.pair_i.iter().chain(&self.pair_j).any(|&k| k as usize >= n) || self.wall_pairs.iter().any(|&(k, w)| k as usize >= n || w as usize >= self.walls.len()) {
+            return Err("the checkpoint is inconsistent (contact indices out of range)".into());
+        }
+        let density = world.material.density;
+        let mut g = crate::world::Grains::<D>::default();
+        for k in 0..n {
+            g.push(D::from_xyz(f3(self.pos[k])), f64::from_bits(self.radius[k]), density, false);
+            g.id[k] = self.id[k];
+            g.vel[k] = D::from_xyz(f3(self.vel[k]));
+            g.omega[k] = D::ang_from_xyz(f3(self.omega[k]));
+            g.radius0[k] = f64::from_bits(self.radius0[k]);
+            g.force[k] = D::from_xyz(f3(self.force[k]));
+            g.torque[k] = D::ang_from_xyz(f3(self.torque[k]));
+            g.sum_fn[k] = f64::from_bits(self.sum_fn[k]);
+        }
+        world.grains = g;
+        world.pairs = Default::default();
+        world.pairs.i = self.pair_i.clone();
+        world.pairs.j = self.pair_j.clone();
+        world.pairs.ft = self.pair_ft.iter().map(|&v| D::from_xyz(f3(v))).collect();
+        world.wall_pairs = self.wall_pairs.clone();
+        world.wall_ft = self.wall_ft.iter().map(|&v| D::from_xyz(f3(v))).collect();
+        world.pairs.fn_ = floats(&self.pair_fn);
+        world.wall_fn = floats(&self.wall_fn);
+        for ((w, &(p, v, m)), &(f, k, c)) in world.walls.iter_mut().zip(&self.walls).zip(&self.wall_state) {
+            w.position = f64::from_bits(p);
+            w.velocity = f64::from_bits(v);
+            w.mode = m;
+            w.force = f64::from_bits(f);
+            w.stiffness = f64::from_bits(k);
+            w.contacts = c;
+        }
+        world.dt = f64::from_bits(self.dt);
+        world.time = f64::from_bits(self.time);
+        world.steps = self.steps;
+        // Forces are those of the saved step; the next step rebuilds the neighbour list (the
+        // contact history carries over), so the run continues as the original would have.
+        world.invalidate_neighbours();
+        Ok(())
+    }
+
+    /// Write to `path` (creating its folder).
+    pub fn save(&self, path: &Path) -> std::io::Result<()> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_vec(self).map_err(std::io::Error::other)?)?;
+        std::fs::rename(tmp, path)
+    }
+
+    /// Read from `path`; `None` if absent, unreadable or saved under another key.
+    pub fn load(path: &Path, key: &str) -> Option<Self> {
+        let bytes = std::fs::read(path).ok()?;
+        let c: Checkpoint = serde_json::from_slice(&bytes).ok()?;
+        (c.key == key).then_some(c)
+    }
+}

@@ -1,0 +1,597 @@
+//! The paper's protocol (§2) as a resumable state machine.
+//!
+//! ```text
+//! Forming     grains grow from their placement size to full size: no friction, no gravity
+//! Settling    friction and gravity on, relax to equilibrium
+//! Compacting  servo wall(s) to the target stress (zero lateral strain: top wall; isotropic:
+//!             every wall); the compacted packing is checkpointed here
+//! Unloading   free surface only: the top wall is removed, relax under self weight
+//! Dissolving  stages of { shrink R ← R − α(ΣF_N)^β Δt for `shrink_steps` steps,
+//!             equilibrate until unbalanced ratio and inertial number < limits }
+//! Done
+//! ```
+//! [`Protocol::advance`] runs at most a given number of steps and returns at every stage end,
+//! so the command line and the live explorer drive it alike and can change α and β between
+//! stages.
+
+mod checkpoint;
+mod quasi_static;
+
+pub use checkpoint::{Checkpoint, checkpoint_key, checkpoint_path};
+pub use quasi_static::Balance;
+
+pub use crate::scene::Boundary;
+
+use crate::math::{Dim, VectorOps};
+use crate::scene::{PaperProtocol, ProtocolSpec, Scene, SceneError, build_world};
+use crate::scene::Rng;
+use crate::world::{Side, WallMode, World};
+
+/// Where the protocol is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// Grains growing to full size.
+    Forming,
+    /// Friction and gravity on, relaxing.
+    Settling,
+    /// Servo walls compacting to the target stress.
+    Compacting,
+    /// Top wall removed (free surface), relaxing under self weight.
+    Unloading,
+    /// Staged dissolution.
+    Dissolving,
+    /// A free run (no protocol).
+    FreeRun,
+    /// Finished.
+    Done,
+}
+
+impl Phase {
+    /// A label for people.
+    pub fn label(self) -> &'static str {
+        match self {
+            Phase::Forming => "forming",
+            Phase::Settling => "settling",
+            Phase::Compacting => "compacting",
+            Phase::Unloading => "unloading",
+            Phase::Dissolving => "dissolving",
+            Phase::FreeRun => "free run",
+            Phase::Done => "done",
+        }
+    }
+}
+
+/// What [`Protocol::advance`] stopped at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// The step budget ran out mid-phase.
+    Running,
+    /// A phase ended (the new phase is [`Protocol::phase`]).
+    PhaseChanged,
+    /// A dissolution stage (or a free-run frame) ended: measure and record now.
+    StageDone,
+    /// The protocol finished.
+    Finished,
+}
+
+/// How often (in steps) the equilibrium criteria are checked.
+const CHECK_EVERY: u64 = 50;
+
+/// The protocol driving a world.
+#[derive(Clone, Debug)]
+pub struct Protocol<D: Dim> {
+    /// The simulated system.
+    pub world: World<D>,
+    /// The scene it came from.
+    pub scene: Scene,
+    /// Current phase.
+    pub phase: Phase,
+    /// Dissolution rate constant α (changeable between stages).
+    pub alpha: f64,
+    /// Dissolution exponent β (changeable between stages).
+    pub beta: f64,
+    /// Fraction of grains with blocked rotation during dissolution.
+    pub hr: f64,
+    /// Boundary condition during dissolution.
+    pub boundary: Boundary,
+    /// Dissolution stages completed.
+    pub stage: u64,
+    /// Positions when dissolution began (for displacements and strain), by slot.
+    pub ref_pos: Vec<D::Vector>,
+    /// Height of the packing when dissolution began (m).
+    pub h0: f64,
+    /// Steps of the last equilibration.
+    pub last_equilibration_steps: u64,
+    /// Stages whose equilibration hit the step cap.
+    pub capped_stages: u64,
+    /// Grains removed because they dissolved away.
+    pub removed_grains: usize,
+    /// Phase changes and warnings not yet reported (drained by the caller).
+    pub events: Vec<String>,
+    /// The compacted packing, kept to restart dissolution with other settings.
+    pub compacted: Option<Box<World<D>>>,
+    /// Why the run stopped early (a watchdog fired), if it did.
+    pub failure: Option<String>,
+    energy_bound: f64,
+    phase_steps: u64,
+    shrink_left: u64,
+    growth: Vec<f64>,
+    stage_shrink: Vec<f64>,
+    m0_sum: f64,
+    fraction: f64,
+    friction: (f64, f64),
+    gravity: D::Vector,
+    damping: f64,
+    frame_next: f64,
+}
+
+impl<D: Dim> Protocol<D> {
+    /// Build the world of a scene and start its protocol from the beginning.
+    pub fn new(scene: Scene) -> Result<Self, SceneError> {
+        let world = build_world::<D>(&scene, None)?;
+        Ok(Self::with_world(scene, world))
+    }
+
+    /// Start the protocol on a world fresh from [`build_world`].
+    pub fn with_world(scene: Scene, world: World<D>) -> Self {
+        let fraction = scene
+            .file
+            .time
+            .fraction
+            .unwrap_or_else(|| crate::scene::default_fraction(&scene.file.material.law));
+        let ds = &scene.file.dissolution;
+        let pp = scene.paper().cloned().unwrap_or_default();
+        let mut p = Self {
+            alpha: ds.alpha,
+            beta: ds.beta,
+            hr: pp.hr,
+            boundary: pp.boundary,
+            phase: Phase::Forming,
+            stage: 0,
+            ref_pos: Vec::new(),
+            h0: 0.0,
+            last_equilibration_steps: 0,
+            capped_stages: 0,
+            removed_grains: 0,
+            events: Vec::new(),
+            compacted: None,
+            failure: None,
+            energy_bound: f64::INFINITY,
+            phase_steps: 0,
+            shrink_left: 0,
+            growth: Vec::new(),
+            stage_shrink: Vec::new(),
+            m0_sum: 0.0,
+            fraction,
+            friction: (world.material.friction, world.walls.first().map_or(0.0, |w| w.friction)),
+            gravity: world.gravity,
+            damping: world.material.damping.local,
+            frame_next: 0.0,
+            world,
+            scene,
+        };
+        // Watchdog: kinetic energy beyond all grains moving at 10 m/s (or 10× a free run's
+        // initial energy) is a numerical blow-up, never physics in these scenes.
+        let mass: f64 = p.world.grains.mass.iter().sum();
+        p.energy_bound = (0.5 * mass * 100.0).max(10.0 * p.world.grains.kinetic_energy());
+        match p.scene.file.protocol.clone() {
+            ProtocolSpec::FreeRun { frame_interval, .. } => {
+                p.phase = Phase::FreeRun;
+                p.frame_next = frame_interval;
+            }
+            ProtocolSpec::Paper(pp) => p.begin_forming(&pp),
+        }
+        p
+    }
+
+    /// The paper-protocol parameters (defaults for a free run).
+    pub fn params(&self) -> PaperProtocol {
+        self.scene.paper().cloned().unwrap_or_default()
+    }
+
+    fn begin_forming(&mut self, pp: &PaperProtocol) {
+        let w = &mut self.world;
+        w.material.friction = 0.0;
+        for wall in &mut w.walls {
+            wall.friction = 0.0;
+        }
+        w.gravity = D::Vector::ZERO;
+        w.material.damping.local = pp.relax_damping;
+        let steps = pp.growth_steps.max(1) as f64;
+        self.growth = (0..w.grains.len())
+            .map(|k| (w.grains.radius0[k] - w.grains.radius[k]).max(0.0) / steps)
+            .collect();
+        self.phase = Phase::Forming;
+        self.phase_steps = 0;
+    }
+
+    /// Mass loss ΔM/M0 since dissolution began (paper eq. 1–2; removed grains count as lost).
+    pub fn mass_loss(&self) -> f64 {
+        if self.m0_sum <= 0.0 {
+            return 0.0;
+        }
+        1.0 - self.world.grains.radius.iter().map(|&r| r.powi(D::DIM as i32)).sum::<f64>() / self.m0_sum
+    }
+
+    /// Height of the packing: the top wall if present, else the mean top of the highest 1 % of
+    /// grains; minus the bottom wall.
+    pub fn height(&self) -> f64 {
+        let w = &self.world;
+        let v = D::VERTICAL;
+        let bottom = w.walls.iter().find(|x| x.axis == v && x.side == Side::Lower).map_or(0.0, |x| x.position);
+        if let Some(top) = w.walls.iter().find(|x| x.axis == v && x.side == Side::Upper && x.present()) {
+            return top.position - bottom;
+        }
+        let mut tops: Vec<f64> = (0..w.grains.len()).map(|k| D::get(w.grains.pos[k], v) + w.grains.radius[k]).collect();
+        if tops.is_empty() {
+            return 0.0;
+        }
+        tops.sort_by(|a, b| b.total_cmp(a));
+        let n = (tops.len() / 100).max(1);
+        tops[..n].iter().sum::<f64>() / n as f64 - bottom
+    }
+
+    /// Settlement Δh/h0 since dissolution began (positive = the packing got shorter).
+    pub fn settlement(&self) -> f64 {
+        if self.h0 > 0.0 { (self.h0 - self.height()) / self.h0 } else { 0.0 }
+    }
+
+    /// Confining pressure for the inertial number (Pa).
+    fn pressure(&self) -> f64 {
+        let pp = self.params();
+        match self.phase {
+            Phase::Compacting | Phase::Dissolving if self.boundary != Boundary::FreeSurface => pp.stress,
+            _ => {
+                // Self weight at mid-height as the least confinement that applies.
+                let rho = self.world.material.density;
+                let g = self.gravity.length();
+                (self.world.mean_wall_stress()).max(0.5 * rho * g * self.height() * 0.6).max(1.0)
+            }
+        }
+    }
+
+    fn balanced(&self) -> bool {
+        let pp = self.params();
+        let b = self.world.balance(self.pressure());
+        b.unbalanced_ratio < pp.tolerance && b.inertial_number < pp.inertial_limit
+    }
+
+    /// Run at most `budget` steps; return early when a phase or a stage ends.
+    pub fn advance(&mut self, budget: u64) -> Progress {
+        for _ in 0..budget {
+            let p = self.tick();
+            if p != Progress::Running {
+                return p;
+            }
+        }
+        Progress::Running
+    }
+
+    /// One step of the protocol.
+    fn tick(&mut self) -> Progress {
+        if self.world.steps % CHECK_EVERY == 0 && self.phase != Phase::Done {
+            if let Err(e) = self.world.check_health(self.energy_bound) {
+                self.failure = Some(e.to_string());
+                self.events.push(format!("stopped: {e}"));
+                self.phase = Phase::Done;
+                return Progress::Finished;
+            }
+        }
+        let pp = self.params();
+        match self.phase {
+            Phase::Done => Progress::Finished,
+            Phase::FreeRun => self.tick_free_run(),
+            Phase::Forming => {
+                let growing = self.phase_steps < pp.growth_steps;
+                if growing {
+                    let density = self.world.material.density;
+                    let g = &mut self.world.grains;
+                    for k in 0..g.len() {
+                        g.radius[k] = (g.radius[k] + self.growth[k]).min(g.radius0[k]);
+                        g.update_mass(k, density);
+                    }
+                    if self.phase_steps % 100 == 0 {
+                        self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+                    }
+                } else if self.phase_steps == pp.growth_steps {
+                    let density = self.world.material.density;
+                    let g = &mut self.world.grains;
+                    g.radius.clone_from(&g.radius0);
+                    g.update_masses(density);
+                    self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+                }
+                self.world.step();
+                self.phase_steps += 1;
+                let relaxed = !growing && self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+                if relaxed || self.phase_steps >= pp.growth_steps + pp.max_steps {
+                    self.note_cap("formation", relaxed);
+                    self.begin_settling();
+                    return Progress::PhaseChanged;
+                }
+                Progress::Running
+            }
+            Phase::Settling => {
+                self.world.step();
+                self.phase_steps += 1;
+                let relaxed = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+                if relaxed || self.phase_steps >= pp.max_steps {
+                    self.note_cap("settling", relaxed);
+                    self.begin_compacting(&pp);
+                    return Progress::PhaseChanged;
+                }
+                Progress::Running
+            }
+            Phase::Compacting => {
+                self.world.step();
+                self.phase_steps += 1;
+                let done = self.phase_steps % CHECK_EVERY == 0 && self.stress_reached(&pp) && self.balanced();
+                if done || self.phase_steps >= pp.max_steps {
+                    self.note_cap("compaction", done);
+                    self.events.push(format!(
+                        "target stress reached: σ = {:.1} kPa on the servo wall(s) after {} steps",
+                        self.servo_stress() / 1e3,
+                        self.phase_steps
+                    ));
+                    self.compacted = Some(Box::new(self.world.clone()));
+                    self.after_compaction();
+                    return Progress::PhaseChanged;
+                }
+                Progress::Running
+            }
+            Phase::Unloading => {
+                self.world.step();
+                self.phase_steps += 1;
+                let relaxed = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+                if relaxed || self.phase_steps >= pp.max_steps {
+                    self.note_cap("unloading", relaxed);
+                    self.begin_dissolving();
+                    return Progress::StageDone;
+                }
+                Progress::Running
+            }
+            Phase::Dissolving => self.tick_dissolving(&pp),
+        }
+    }
+
+    fn tick_free_run(&mut self) -> Progress {
+        let (duration, interval) = match self.scene.file.protocol {
+            ProtocolSpec::FreeRun { duration, frame_interval } => (duration, frame_interval),
+            ProtocolSpec::Paper(_) => (0.0, 0.0),
+        };
+        if self.world.time >= duration {
+            self.phase = Phase::Done;
+            return Progress::Finished;
+        }
+        self.world.step();
+        if interval > 0.0 && self.world.time >= self.frame_next {
+            self.frame_next += interval;
+            self.stage += 1;
+            return Progress::StageDone;
+        }
+        Progress::Running
+    }
+
+    fn note_cap(&mut self, what: &str, reached: bool) {
+        if !reached {
+            let b = self.world.balance(self.pressure());
+            self.events.push(format!(
+                "warning: {what} stopped at the step cap of {} steps (unbalanced ratio {:.2e}, inertial number {:.2e})",
+                self.phase_steps, b.unbalanced_ratio, b.inertial_number
+            ));
+        } else {
+            self.events.push(format!("{what} done after {} steps", self.phase_steps));
+        }
+    }
+
+    fn begin_settling(&mut self) {
+        self.world.material.friction = self.friction.0;
+        for wall in &mut self.world.walls {
+            wall.friction = self.friction.1;
+        }
+        self.world.gravity = self.gravity;
+        self.phase = Phase::Settling;
+        self.phase_steps = 0;
+    }
+
+    fn servo_walls(&self) -> Vec<usize> {
+        (0..self.world.walls.len()).filter(|&w| matches!(self.world.walls[w].mode, WallMode::Servo { .. })).collect()
+    }
+
+    fn servo_stress(&self) -> f64 {
+        let ws = self.servo_walls();
+        if ws.is_empty() {
+            return 0.0;
+        }
+        ws.iter().map(|&w| self.world.wall_stress(w)).sum::<f64>() / ws.len() as f64
+    }
+
+    fn stress_reached(&self, pp: &PaperProtocol) -> bool {
+        self.servo_walls().iter().all(|&w| (self.world.wall_stress(w) - pp.stress).abs() <= pp.stress_tolerance * pp.stress)
+    }
+
+    fn begin_compacting(&mut self, pp: &PaperProtocol) {
+        let v = D::VERTICAL;
+        let isotropic = self.boundary == Boundary::Isotropic;
+        for wall in &mut self.world.walls {
+            let top = wall.axis == v && wall.side == Side::Upper;
+            if wall.present() && (top || isotropic) {
+                wall.mode = WallMode::Servo { stress: pp.stress };
+            }
+        }
+        self.phase = Phase::Compacting;
+        self.phase_steps = 0;
+    }
+
+    fn after_compaction(&mut self) {
+        self.phase_steps = 0;
+        if self.boundary == Boundary::FreeSurface {
+            let v = D::VERTICAL;
+            for wall in &mut self.world.walls {
+                if wall.axis == v && wall.side == Side::Upper {
+                    wall.mode = WallMode::Absent;
+                    wall.velocity = 0.0;
+                }
+            }
+            self.world.invalidate_neighbours();
+            self.events.push("top wall removed: free surface".into());
+            self.phase = Phase::Unloading;
+        } else {
+            self.begin_dissolving();
+            self.phase = Phase::Dissolving;
+        }
+    }
+
+    /// Continue from a compacted packing (a checkpoint restored into a fresh world).
+    pub fn resume_compacted(&mut self, mut world: World<D>) {
+        world.material.friction = self.friction.0;
+        world.material.damping.local = self.params().relax_damping;
+        for wall in &mut world.walls {
+            wall.friction = self.friction.1;
+        }
+        world.gravity = self.gravity;
+        self.compacted = Some(Box::new(world.clone()));
+        self.world = world;
+        self.after_compaction();
+    }
+
+    /// Restart dissolution from the compacted packing with another hindered-rotation fraction
+    /// and boundary. Returns false when there is no compacted packing yet, or when the
+    /// boundary needs another compaction (isotropic ↔ confined): then the caller rebuilds.
+    pub fn restart_dissolution(&mut self, hr: f64, boundary: Boundary) -> bool {
+        let Some(packed) = self.compacted.clone() else { return false };
+        let iso = |b: Boundary| b == Boundary::Isotropic;
+        if iso(boundary) != iso(self.boundary) {
+            return false;
+        }
+        self.world = *packed;
+        self.hr = hr;
+        self.boundary = boundary;
+        self.stage = 0;
+        self.capped_stages = 0;
+        self.removed_grains = 0;
+        self.after_compaction();
+        true
+    }
+
+    /// Block rotation of a seeded random fraction `hr` of the grains (and free the others).
+    fn apply_hindered_rotation(&mut self) {
+        let n = self.world.grains.len();
+        let count = (self.hr * n as f64).round() as usize;
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = Rng::new(self.scene.file.seed ^ 0x4852_4852);
+        for k in 0..count.min(n) {
+            let j = k + (rng.next_u64() % (n - k) as u64) as usize;
+            order.swap(k, j);
+        }
+        let density = self.world.material.density;
+        let mut blocked = vec![false; n];
+        for &k in &order[..count.min(n)] {
+            blocked[k] = true;
+        }
+        for (k, &b) in blocked.iter().enumerate() {
+            self.world.grains.set_blocked(k, b, density);
+        }
+    }
+
+    fn begin_dissolving(&mut self) {
+        self.apply_hindered_rotation();
+        self.world.material.damping.local = self.params().relax_damping.max(self.damping);
+        let g = &mut self.world.grains;
+        g.radius0.clone_from(&g.radius);
+        self.m0_sum = g.radius.iter().map(|&r| r.powi(D::DIM as i32)).sum();
+        self.ref_pos.clone_from(&g.pos);
+        self.h0 = self.height();
+        self.stage = 0;
+        self.shrink_left = self.scene.file.dissolution.shrink_steps;
+        self.stage_shrink = vec![0.0; self.world.grains.len()];
+        self.phase = Phase::Dissolving;
+        self.phase_steps = 0;
+        self.events.push(format!(
+            "dissolution begins: α = {:.3e}, β = {}, HR = {:.0} %, {}",
+            self.alpha,
+            self.beta,
+            self.hr * 100.0,
+            self.boundary.label()
+        ));
+    }
+
+    /// Apply one step of the dissolution law with a per-stage cap on each grain's shrinkage.
+    fn shrink(&mut self) {
+        let ds = &self.scene.file.dissolution;
+        let dt = self.world.dt;
+        let (alpha, beta) = (self.alpha, self.beta);
+        let density = self.world.material.density;
+        let g = &mut self.world.grains;
+        for k in 0..g.len() {
+            let f = g.sum_fn[k].max(0.0);
+            let rate = if beta == 1.0 { alpha * f } else { alpha * f.powf(beta) };
+            let cap = ds.max_shrink_fraction * g.radius0[k] - self.stage_shrink[k];
+            let dr = (rate * dt).min(cap.max(0.0));
+            if dr > 0.0 {
+                g.radius[k] -= dr;
+                self.stage_shrink[k] += dr;
+                g.update_mass(k, density);
+            }
+        }
+    }
+
+    fn tick_dissolving(&mut self, pp: &PaperProtocol) -> Progress {
+        if self.shrink_left > 0 {
+            self.shrink();
+            self.shrink_left -= 1;
+            self.world.step();
+            return Progress::Running;
+        }
+        self.world.step();
+        self.phase_steps += 1;
+        let balanced = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+        if !(balanced || self.phase_steps >= pp.max_steps) {
+            return Progress::Running;
+        }
+        if !balanced {
+            self.capped_stages += 1;
+        }
+        self.last_equilibration_steps = self.phase_steps;
+        self.stage += 1;
+        self.remove_dissolved();
+        self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+        let ds = &self.scene.file.dissolution;
+        if self.mass_loss() >= ds.target_mass_loss || self.stage >= ds.max_stages || self.world.grains.is_empty() {
+            self.phase = Phase::Done;
+            self.events.push(format!(
+                "dissolution done: ΔM/M0 = {:.3} after {} stages ({} capped)",
+                self.mass_loss(),
+                self.stage,
+                self.capped_stages
+            ));
+        } else {
+            self.phase_steps = 0;
+            self.shrink_left = ds.shrink_steps;
+            self.stage_shrink.iter_mut().for_each(|s| *s = 0.0);
+        }
+        Progress::StageDone
+    }
+
+    fn remove_dissolved(&mut self) {
+        let frac = self.scene.file.dissolution.removal_fraction;
+        let g = &self.world.grains;
+        let keep: Vec<bool> = (0..g.len()).map(|k| g.radius[k] >= frac * g.radius0[k] && g.radius[k] > 0.0).collect();
+        if keep.iter().all(|&k| k) {
+            return;
+        }
+        // Removed grains keep counting in M0 (their mass is lost), so mass loss stays exact.
+        let mut k = 0;
+        self.ref_pos.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+        let mut k = 0;
+        self.stage_shrink.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+        let n = self.world.remove_grains(&keep);
+        self.removed_grains += n;
+        self.events.push(format!("{n} grain(s) dissolved away and were removed"));
+    }
+}

@@ -1,0 +1,136 @@
+//! Recording a run for the Rerun viewer: what is logged at every equilibration stage, where,
+//! and the default layout a recording opens on.
+//!
+//! A [`Recorder`] wraps a [`rerun::RecordingStream`], either streaming to an `.rrd` file as the
+//! run goes ([`Recorder::to_file`]; flushed after every stage, so an interrupted run leaves a
+//! readable recording of the completed stages) or feeding a stream the caller owns (the live
+//! explorer, [`Recorder::from_stream`]). The scene's `[record]` section ([`RecordConfig`])
+//! chooses what is logged and how often; what it turns off is never logged, so the caller need
+//! not compute it either.
+//!
+//! Entities (timelines `stage`, a sequence, and `sim_time`, a duration in seconds):
+//!
+//! | path | archetype | content |
+//! |---|---|---|
+//! | `/world` | `Transform3D` (2D) / `ViewCoordinates` (3D), static | the frame: y flipped to point up in 2D views, z up in 3D |
+//! | `/world/grains` | `Points2D` / `Points3D` | true radii, coloured by [`ColorBy`] |
+//! | `/world/force_chains` | `LineStrips2D` / `LineStrips3D` | one segment per loaded contact, half-width ∝ F_N |
+//! | `/world/strain` | `Image` (RGBA) + `Transform3D` | max shear strain, placed over the grains (mid-plane slice in 3D) |
+//! | `/world/walls` | `LineStrips2D` / `LineStrips3D` | one line (2D) or rectangle (3D) per present wall |
+//! | `/world/displacement` | `Arrows2D` / `Arrows3D` | from the position when dissolution began |
+//! | `/world/circles` | `Ellipses2D` / `Ellipsoids3D` | measurement circles (spheres) |
+//! | `/plots/<name>` | `Scalars` | every scalar of the stage, plus `record_time` (s spent logging) |
+//! | `/hist/<name>` | `BarChart` | histograms |
+//! | `/fabric/<name>` | `LineStrips2D` | polar (rose) plots, normalised to their maximum |
+//! | `/log` | `TextLog` | stage events |
+//! | `/legend` | `TextDocument`, static | what the colours and widths mean, with the run's fixed ranges |
+//!
+//! In 2D the scene lies in x–y with y up, while Rerun's 2D views put y down. The data are logged in
+//! true coordinates and `/world` (and `/fabric`) carry a static `Transform3D` with scale
+//! `(1, −1, 1)`; the default blueprint's 2D views have origin `/`, so the flip applies and the
+//! sample shows upright while hovering reports true coordinates.
+
+mod blueprint;
+mod charts;
+mod colormap;
+mod config;
+mod legend;
+mod recorder;
+mod world;
+
+pub use crate::measure::{Histogram, StrainGrid};
+
+pub use colormap::{Colormap, MAGMA, REDS, VIRIDIS};
+pub use config::{ChainThreshold, ColorBy, RecordConfig};
+pub use recorder::{EventLevel, Recorder, SetupData, StageData};
+
+/// Entity paths of the recording (without the leading `/`).
+pub mod paths {
+    /// The world frame: parent of everything spatial.
+    pub const WORLD: &str = "world";
+    /// Grains as points with true radii.
+    pub const GRAINS: &str = "world/grains";
+    /// Force chains.
+    pub const FORCE_CHAINS: &str = "world/force_chains";
+    /// The strain image.
+    pub const STRAIN: &str = "world/strain";
+    /// Walls.
+    pub const WALLS: &str = "world/walls";
+    /// Displacement arrows.
+    pub const DISPLACEMENT: &str = "world/displacement";
+    /// Measurement circles.
+    pub const CIRCLES: &str = "world/circles";
+    /// Parent of the time series.
+    pub const PLOTS: &str = "plots";
+    /// Parent of the histograms.
+    pub const HIST: &str = "hist";
+    /// Parent of the polar plots.
+    pub const FABRIC: &str = "fabric";
+    /// The event log.
+    pub const LOG: &str = "log";
+    /// The legend document.
+    pub const LEGEND: &str = "legend";
+    /// Timeline of equilibration stages (a sequence).
+    pub const STAGE_TIMELINE: &str = "stage";
+    /// Timeline of simulated time (a duration).
+    pub const SIM_TIME_TIMELINE: &str = "sim_time";
+}
+
+/// What can go wrong while recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The `.rrd` file could not be created.
+    #[error("could not create the recording {path}: {source} (check that the directory exists and is writable)")]
+    Create {
+        /// The file asked for.
+        path: std::path::PathBuf,
+        /// Rerun's reason.
+        #[source]
+        source: rerun::RecordingStreamError,
+    },
+    /// Rerun refused data (a serialisation error).
+    #[error("logging to Rerun failed: {0}")]
+    Stream(#[from] rerun::RecordingStreamError),
+    /// Pending data could not be written out.
+    #[error("flushing the recording failed: {0}")]
+    Flush(#[from] rerun::sink::SinkFlushError),
+    /// Inputs of a stage disagree with each other (a bug in the caller).
+    #[error("inconsistent stage data: {0}")]
+    Mismatch(String),
+    /// A `[record]` setting is out of range.
+    #[error("invalid [record] setting: {0}")]
+    Config(String),
+}
+
+/// Result of recording calls.
+pub type Result<T, E = RecordError> = std::result::Result<T, E>;
+
+/// A name usable as one entity-path part: letters, digits, `_ - .` kept, `/` spelled `_per_`,
+/// anything else replaced by `_`.
+pub fn entity_name(name: &str) -> String {
+    let mut out = String::with_capacity(name.len());
+    for ch in name.chars() {
+        match ch {
+            c if c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.') => out.push(c),
+            '/' => out.push_str("_per_"),
+            _ => out.push('_'),
+        }
+    }
+    if out.is_empty() {
+        out.push_str("unnamed");
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::entity_name;
+
+    #[test]
+    fn entity_names_are_single_path_parts() {
+        assert_eq!(entity_name("k0"), "k0");
+        assert_eq!(entity_name("particle-steps/s"), "particle-steps_per_s");
+        assert_eq!(entity_name("ΔM/M0 ratio"), "_M_per_M0_ratio");
+        assert_eq!(entity_name(""), "unnamed");
+    }
+}

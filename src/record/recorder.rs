@@ -1,0 +1,311 @@
+//! The [`Recorder`]: one Rerun stream, the run's fixed colour ranges, and the per-stage entry point.
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::sync::{Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+
+use rerun::RecordingStream;
+
+use super::{Histogram, RecordConfig, RecordError, Result, StrainGrid, blueprint, charts, legend, paths, world};
+use crate::math::Dim;
+use crate::world::{GrainContact, Grains, Wall};
+
+/// How long a flush may take before it is reported as failed.
+const FLUSH_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// The static description of a run, logged once by [`Recorder::log_setup`].
+#[derive(Clone, Copy, Debug)]
+pub struct SetupData<'a> {
+    /// 2 or 3 (must match the `D` of every [`StageData`]).
+    pub dim: usize,
+    /// The scene's name, the legend's title.
+    pub title: &'a str,
+    /// Markdown shown under the title in the legend (protocol, parameters…); may be empty.
+    pub description: &'a str,
+    /// Names of the scalars that will be logged, in the order their plots should appear in the
+    /// default layout (each gets its own time-series view). Empty: one view of all `/plots`.
+    pub plots: &'a [&'a str],
+    /// Names of the histograms that will be logged (one bar-chart view each).
+    pub histograms: &'a [&'a str],
+    /// Names of the polar plots that will be logged (one view each).
+    pub polar: &'a [&'a str],
+}
+
+impl<'a> SetupData<'a> {
+    /// A setup with a title and nothing announced.
+    pub fn new(dim: usize, title: &'a str) -> Self {
+        Self { dim, title, description: "", plots: &[], histograms: &[], polar: &[] }
+    }
+}
+
+/// Everything logged for one equilibration stage. Slots (indices) agree across `grains`,
+/// `contacts` and `ref_pos`.
+#[derive(Clone, Copy, Debug)]
+pub struct StageData<'a, D: Dim> {
+    /// Stage number (the `stage` timeline).
+    pub stage: u64,
+    /// Simulated time at the end of the stage (s; the `sim_time` timeline).
+    pub sim_time: f64,
+    /// Grain state.
+    pub grains: &'a Grains<D>,
+    /// All walls; absent ones are not drawn.
+    pub walls: &'a [Wall],
+    /// Grain–grain contacts (near-contacts with `fn_ = 0` are ignored).
+    pub contacts: &'a [GrainContact<D>],
+    /// Positions when dissolution began, same slots as `grains` (for the displacement arrows).
+    pub ref_pos: Option<&'a [D::Vector]>,
+    /// The max-shear-strain grid, if computed this stage.
+    pub strain: Option<&'a StrainGrid>,
+    /// Measurement circles (spheres in 3D): centre and radius (m).
+    pub circles: &'a [(D::Vector, f64)],
+    /// Scalars, logged as `/plots/<name>`.
+    pub scalars: &'a [(&'a str, f64)],
+    /// Histograms, logged as `/hist/<name>`.
+    pub histograms: &'a [(&'a str, &'a Histogram)],
+    /// Per-bin values over 0–360° (counter-clockwise from +x), logged as roses `/fabric/<name>`.
+    pub polar: &'a [(&'a str, &'a [f64])],
+    /// Lower and upper corner of the sample (walls, or grain extent where a wall is absent).
+    pub bounds: (D::Vector, D::Vector),
+}
+
+/// Severity of a [`Recorder::log_event`] line.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EventLevel {
+    /// Details.
+    Debug,
+    /// Stage events.
+    #[default]
+    Info,
+    /// Something looks wrong but the run goes on.
+    Warning,
+    /// The run failed.
+    Error,
+}
+
+impl EventLevel {
+    fn rerun(self) -> &'static str {
+        match self {
+            EventLevel::Debug => rerun::TextLogLevel::DEBUG,
+            EventLevel::Info => rerun::TextLogLevel::INFO,
+            EventLevel::Warning => rerun::TextLogLevel::WARN,
+            EventLevel::Error => rerun::TextLogLevel::ERROR,
+        }
+    }
+}
+
+/// What the recorder remembers between stages.
+#[derive(Debug, Default)]
+pub(super) struct State {
+    /// 2 or 3 once known.
+    pub dim: Option<usize>,
+    /// Legend title and description from the setup.
+    pub title: String,
+    pub description: String,
+    /// The grain colour range, fixed at the first stage that can set it.
+    pub grain_range: Option<(f64, f64)>,
+    /// Force-chain scale: reference force (N) and the half-width drawn at it (m).
+    pub chain_scale: Option<(f64, f64)>,
+    /// Polar plots whose static reference grid has been logged.
+    pub polar_grids: HashSet<String>,
+    /// The legend must be re-logged (a range was just fixed).
+    pub legend_dirty: bool,
+    /// Wall-clock time spent in `log_stage` (flush included).
+    pub spent: Duration,
+    /// Stages logged.
+    pub stages: u64,
+}
+
+/// Records a run into a Rerun stream; see the module docs for the entities.
+///
+/// All methods take `&self` (the stream is thread-safe; the small state is behind a mutex), so a
+/// recorder can be shared with an explorer thread.
+#[derive(Debug)]
+pub struct Recorder {
+    rec: RecordingStream,
+    config: RecordConfig,
+    state: Mutex<State>,
+}
+
+impl Recorder {
+    /// Stream to an `.rrd` file at `path`, written as the run goes.
+    ///
+    /// Rerun's file sink writes every message to the file (unbuffered) from a writer thread;
+    /// [`Recorder::log_stage`] ends with a blocking flush, so once it returns the stage is in the
+    /// file. A run killed afterwards leaves a file whose completed stages decode (only the
+    /// footer, an index written when the recorder is dropped, is missing).
+    pub fn to_file(path: impl AsRef<Path>, app_id: &'static str, recording_name: &str) -> Result<Self> {
+        let path = path.as_ref();
+        let rec = rerun::RecordingStreamBuilder::new(app_id)
+            .recording_name(recording_name)
+            .save(path)
+            .map_err(|source| RecordError::Create { path: path.to_owned(), source })?;
+        // `log_tick` (a counter per log call) is noise next to `stage`; keep `log_time`.
+        rec.set_log_tick_enabled(false);
+        Ok(Self::from_stream(rec))
+    }
+
+    /// Log into a stream the caller owns (the live explorer's in-memory stream).
+    pub fn from_stream(rec: RecordingStream) -> Self {
+        Self { rec, config: RecordConfig::default(), state: Mutex::new(State::default()) }
+    }
+
+    /// Use `config` (the scene's `[record]` section) instead of the defaults. Out-of-range
+    /// values are clamped; call [`RecordConfig::validate`] first to report them.
+    #[must_use]
+    pub fn with_config(mut self, mut config: RecordConfig) -> Self {
+        config.every = config.every.max(1);
+        config.strain_cells = config.strain_cells.clamp(2, 4096);
+        if !(config.strain_range.is_finite() && config.strain_range > 0.0) {
+            config.strain_range = RecordConfig::default().strain_range;
+        }
+        if !(config.displacement_scale.is_finite() && config.displacement_scale > 0.0) {
+            config.displacement_scale = 1.0;
+        }
+        self.config = config;
+        self
+    }
+
+    /// The `[record]` settings in use (the caller skips computing what they turn off).
+    pub fn config(&self) -> &RecordConfig {
+        &self.config
+    }
+
+    /// Whether stage `stage` is one to log under `every`; see [`RecordConfig::should_log`].
+    /// [`Recorder::log_stage`] itself logs whatever it is given.
+    pub fn should_log(&self, stage: u64) -> bool {
+        self.config.should_log(stage)
+    }
+
+    /// The underlying stream (to log extra entities).
+    pub fn stream(&self) -> &RecordingStream {
+        &self.rec
+    }
+
+    /// Wall-clock time spent in [`Recorder::log_stage`] so far, flushes included.
+    pub fn time_spent(&self) -> Duration {
+        self.lock().spent
+    }
+
+    /// Log the static parts once: the frame (2D y-flip or 3D z-up), the legend and the default
+    /// blueprint. Call before the first stage.
+    pub fn log_setup(&self, setup: &SetupData<'_>) -> Result<()> {
+        if !matches!(setup.dim, 2 | 3) {
+            return Err(RecordError::Mismatch(format!("dimension {} is neither 2 nor 3", setup.dim)));
+        }
+        let mut st = self.lock();
+        st.title = setup.title.to_owned();
+        st.description = setup.description.to_owned();
+        self.set_dim(&mut st, setup.dim)?;
+        legend::log(&self.rec, &self.config, &st)?;
+        st.legend_dirty = false;
+        blueprint::default_blueprint(setup, &self.config)
+            .send(&self.rec, rerun::blueprint::BlueprintActivation::default())?;
+        drop(st);
+        self.flush()
+    }
+
+    /// Set the `stage` and `sim_time` timelines for what is logged next (done by `log_stage`;
+    /// useful to stamp events between stages).
+    pub fn set_time(&self, stage: u64, sim_time: f64) {
+        self.rec.set_time_sequence(paths::STAGE_TIMELINE, i64::try_from(stage).unwrap_or(i64::MAX));
+        self.rec.set_duration_secs(paths::SIM_TIME_TIMELINE, sim_time);
+    }
+
+    /// Log one equilibration stage (everything the config turns on), then flush, so the stage
+    /// is on disk when this returns. Logs unconditionally: use [`Recorder::should_log`] to
+    /// decide which stages to log and compute.
+    pub fn log_stage<D: Dim>(&self, s: &StageData<'_, D>) -> Result<()> {
+        let start = Instant::now();
+        let mut st = self.lock();
+        match st.dim {
+            Some(d) if d != D::DIM => {
+                return Err(RecordError::Mismatch(format!(
+                    "a {}D stage in a recording set up as {d}D",
+                    D::DIM
+                )));
+            }
+            Some(_) => {}
+            None => self.set_dim(&mut st, D::DIM)?,
+        }
+        self.set_time(s.stage, s.sim_time);
+        let cfg = &self.config;
+        let rec = &self.rec;
+
+        if cfg.grains {
+            world::log_grains(rec, cfg, &mut st, s)?;
+        }
+        if cfg.force_chains {
+            world::log_chains(rec, cfg, &mut st, s)?;
+        }
+        world::log_walls(rec, s)?;
+        if cfg.strain
+            && let Some(grid) = s.strain
+        {
+            world::log_strain::<D>(rec, cfg, grid)?;
+        }
+        if cfg.displacement
+            && let Some(ref_pos) = s.ref_pos
+        {
+            world::log_displacement(rec, cfg, s, ref_pos)?;
+        }
+        if cfg.circles && !s.circles.is_empty() {
+            world::log_circles(rec, s)?;
+        }
+        charts::log_scalars(rec, s.scalars)?;
+        if cfg.histograms {
+            charts::log_histograms(rec, s.histograms)?;
+        }
+        if cfg.fabric {
+            charts::log_polar(rec, &mut st, s.polar)?;
+        }
+        if st.legend_dirty {
+            legend::log(&self.rec, cfg, &st)?;
+            st.legend_dirty = false;
+        }
+        rec.log(format!("{}/record_time", paths::PLOTS), &rerun::Scalars::single(start.elapsed().as_secs_f64()))?;
+        self.flush()?;
+        st.spent += start.elapsed();
+        st.stages += 1;
+        Ok(())
+    }
+
+    /// Add a line to the event log `/log`, stamped with the current stage (the last one logged
+    /// or set with [`Recorder::set_time`]).
+    pub fn log_event(&self, text: &str, level: EventLevel) -> Result<()> {
+        self.rec.log(paths::LOG, &rerun::TextLog::new(text).with_level(level.rerun()))?;
+        Ok(())
+    }
+
+    /// Push everything logged so far through to the sink (the file) and wait for it.
+    pub fn flush(&self) -> Result<()> {
+        self.rec.flush_with_timeout(FLUSH_TIMEOUT)?;
+        Ok(())
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Log the static frame of a `dim`-dimensional scene (once).
+    fn set_dim(&self, st: &mut State, dim: usize) -> Result<()> {
+        if st.dim == Some(dim) {
+            return Ok(());
+        }
+        if let Some(d) = st.dim {
+            return Err(RecordError::Mismatch(format!("recording already set up as {d}D, not {dim}D")));
+        }
+        st.dim = Some(dim);
+        let flip = rerun::Transform3D::from_scale([1.0, -1.0, 1.0]);
+        if dim == 2 {
+            self.rec.log_static(paths::WORLD, &flip)?;
+        } else {
+            // The identity replaces a 2D flip left by an earlier run on the same stream.
+            self.rec.log_static(paths::WORLD, &rerun::Transform3D::from_scale([1.0, 1.0, 1.0]))?;
+            self.rec.log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+        }
+        // Rose diagrams are drawn counter-clockwise from +x with y up, in a 2D view.
+        self.rec.log_static(paths::FABRIC, &flip)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,417 @@
+//! Headless runs (`psdem run`) and the [`Session`] that the explorer reuses: a protocol plus
+//! its outputs (recording, metrics file, summary), advanced in step budgets.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+
+use crate::math::{D2, D3, Dim};
+use crate::protocol::{Checkpoint, Phase, Progress, Protocol, checkpoint_key, checkpoint_path};
+use crate::record::{EventLevel, Recorder, SetupData, StageData};
+use crate::report::{MetricsWriter, StageReport, Summary, Wants};
+use crate::scene::{Scene, build_world};
+
+/// Options of a headless run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Output `.rrd` path; metrics and summary go beside it. Default `recordings/<scene>.rrd`.
+    pub out: Option<PathBuf>,
+    /// Threads (0 = all cores).
+    pub threads: usize,
+    /// Write no `.rrd` (metrics only).
+    pub no_record: bool,
+    /// Do not read or write the compacted-packing checkpoint.
+    pub no_cache: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// The three output files of a run.
+#[derive(Clone, Debug)]
+pub struct Outputs {
+    /// The recording.
+    pub rrd: PathBuf,
+    /// One row per stage.
+    pub metrics: PathBuf,
+    /// The summary.
+    pub summary: PathBuf,
+}
+
+impl Outputs {
+    /// Outputs for `out` (or `recordings/<name>.rrd`).
+    pub fn new(scene: &Scene, out: Option<&Path>) -> Self {
+        let rrd = out.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("recordings").join(format!("{}.rrd", scene.name)));
+        let stem = rrd.with_extension("");
+        let with = |ext: &str| PathBuf::from(format!("{}.{ext}", stem.display()));
+        Self { metrics: with("metrics.csv"), summary: with("summary.json"), rrd }
+    }
+}
+
+/// A protocol with its outputs.
+pub struct Session<D: Dim> {
+    /// The protocol being run.
+    pub protocol: Protocol<D>,
+    /// The recording, if any.
+    pub recorder: Option<Recorder>,
+    metrics: Option<MetricsWriter>,
+    /// The summary so far.
+    pub summary: Summary,
+    /// The last stage's report.
+    pub last: Option<StageReport<D>>,
+    /// Every event so far (phase changes, warnings), in order.
+    pub log: Vec<String>,
+    /// Added to stage numbers on the `stage` timeline (the explorer's restarts continue it).
+    pub stage_offset: u64,
+    /// When the session began.
+    pub start: Instant,
+    last_steps: u64,
+    last_wall: f64,
+    reported: Option<u64>,
+    ckpt_saved: bool,
+    use_cache: bool,
+}
+
+impl<D: Dim> Session<D> {
+    /// Start a scene; with `use_cache`, formation and compaction come from a checkpoint when
+    /// one with the scene's key exists.
+    pub fn new(scene: Scene, recorder: Option<Recorder>, metrics: Option<MetricsWriter>, use_cache: bool) -> Result<Self> {
+        let world = build_world::<D>(&scene, None)?;
+        let mut protocol = Protocol::with_world(scene, world);
+        let mut from_checkpoint = false;
+        if use_cache && protocol.scene.paper().is_some() {
+            let path = checkpoint_path(&protocol.scene);
+            if let Some(c) = Checkpoint::load(&path, &checkpoint_key(&protocol.scene)) {
+                let mut w = build_world::<D>(&protocol.scene, None)?;
+                if c.restore(&mut w).is_ok() {
+                    protocol.resume_compacted(w);
+                    protocol.events.push(format!("formation and compaction taken from the checkpoint {}", path.display()));
+                    from_checkpoint = true;
+                }
+            }
+        }
+        let summary = Summary {
+            scene: protocol.scene.name.clone(),
+            dim: D::DIM as u8,
+            from_checkpoint,
+            threads: rayon::current_num_threads(),
+            ..Default::default()
+        };
+        let s = Self {
+            protocol,
+            recorder,
+            metrics,
+            summary,
+            last: None,
+            log: Vec::new(),
+            stage_offset: 0,
+            start: Instant::now(),
+            last_steps: 0,
+            last_wall: 0.0,
+            reported: None,
+            ckpt_saved: from_checkpoint,
+            use_cache,
+        };
+        s.log_setup()?;
+        Ok(s)
+    }
+
+    fn log_setup(&self) -> Result<()> {
+        let Some(rec) = &self.recorder else { return Ok(()) };
+        let scene = &self.protocol.scene;
+        let description = format!(
+            "{}\n\n{} grains, {}D, α = {:.3e}, β = {}, HR = {:.0} %, {}.",
+            scene.file.description,
+            self.protocol.world.grains.len(),
+            D::DIM,
+            self.protocol.alpha,
+            self.protocol.beta,
+            self.protocol.hr * 100.0,
+            self.protocol.boundary.label()
+        );
+        let cfg = rec.config();
+        let hist: &[&str] = if cfg.histograms { &["radius", "normal_force"] } else { &[] };
+        let polar: &[&str] = if cfg.fabric { &["contact_normals", "mean_normal_force"] } else { &[] };
+        rec.log_setup(&SetupData {
+            dim: D::DIM,
+            title: &scene.name,
+            description: &description,
+            plots: &["k0", "porosity", "mass_loss", "settlement", "coordination", "unbalanced_ratio"],
+            histograms: hist,
+            polar,
+        })?;
+        Ok(())
+    }
+
+    /// Forget what was reported (after the protocol restarted dissolution).
+    pub fn reset_outputs(&mut self) {
+        self.reported = None;
+        self.last = None;
+        self.summary = Summary { scene: self.summary.scene.clone(), dim: self.summary.dim, threads: self.summary.threads, ..Default::default() };
+    }
+
+    /// Log the grains and walls as they are now (the explorer shows formation and compaction).
+    pub fn log_preview(&self) -> Result<()> {
+        let Some(rec) = &self.recorder else { return Ok(()) };
+        let p = &self.protocol;
+        let scalars = [("time_step", p.world.dt)];
+        rec.log_stage(&StageData {
+            stage: self.stage_offset,
+            sim_time: p.world.time,
+            grains: &p.world.grains,
+            walls: &p.world.walls,
+            contacts: &[],
+            ref_pos: None,
+            strain: None,
+            circles: &[],
+            scalars: &scalars,
+            histograms: &[],
+            polar: &[],
+            bounds: p.world.bounds(),
+        })?;
+        Ok(())
+    }
+
+    /// Whether the protocol has finished.
+    pub fn finished(&self) -> bool {
+        self.protocol.phase == Phase::Done
+    }
+
+    /// Run up to `budget` steps, then report a stage if one ended.
+    pub fn advance(&mut self, budget: u64) -> Result<Progress> {
+        let progress = self.protocol.advance(budget);
+        self.flush_events()?;
+        if self.protocol.compacted.is_some() && !self.ckpt_saved {
+            self.ckpt_saved = true;
+            if self.use_cache {
+                self.save_checkpoint();
+            }
+        }
+        let stage_end = progress == Progress::StageDone
+            || (self.protocol.phase == Phase::Dissolving && self.protocol.stage == 0)
+            || (progress == Progress::Finished && self.protocol.phase == Phase::Done);
+        if stage_end && self.reported != Some(self.protocol.stage) && self.protocol.phase != Phase::Unloading {
+            self.report_stage()?;
+        }
+        Ok(progress)
+    }
+
+    fn save_checkpoint(&mut self) {
+        let Some(w) = &self.protocol.compacted else { return };
+        let path = checkpoint_path(&self.protocol.scene);
+        let c = Checkpoint::capture(w.as_ref(), checkpoint_key(&self.protocol.scene));
+        match c.save(&path) {
+            Ok(()) => self.protocol.events.push(format!("compacted packing saved to {}", path.display())),
+            Err(e) => self.protocol.events.push(format!("warning: could not save the checkpoint {}: {e}", path.display())),
+        }
+    }
+
+    fn flush_events(&mut self) -> Result<()> {
+        for e in std::mem::take(&mut self.protocol.events) {
+            if let Some(rec) = &self.recorder {
+                let level = if e.starts_with("warning") { EventLevel::Warning } else { EventLevel::Info };
+                rec.log_event(&e, level)?;
+            }
+            self.log.push(e);
+        }
+        Ok(())
+    }
+
+    fn report_stage(&mut self) -> Result<()> {
+        let p = &self.protocol;
+        self.reported = Some(p.stage);
+        let wall = self.start.elapsed().as_secs_f64();
+        let steps = p.world.steps;
+        let pss = if wall > self.last_wall {
+            (steps - self.last_steps) as f64 * p.world.grains.len() as f64 / (wall - self.last_wall)
+        } else {
+            0.0
+        };
+        self.last_steps = steps;
+        self.last_wall = wall;
+        let last = p.phase == Phase::Done;
+        let logging = self.recorder.as_ref().is_some_and(|r| r.should_log(p.stage) || last);
+        let cfg = self.recorder.as_ref().map(|r| r.config().clone()).unwrap_or_default();
+        let wants = Wants {
+            strain: (logging && cfg.strain) || last,
+            histograms: logging && cfg.histograms,
+            fabric: logging && cfg.fabric,
+            strain_cells: cfg.strain_cells,
+        };
+        let report = StageReport::measure(p, wall, pss, wants);
+        if let Some(m) = &mut self.metrics {
+            m.write(&report.metrics).context("cannot write the metrics file")?;
+        }
+        let first_band = report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
+        self.summary.update(&report.metrics, report.band.as_ref());
+        self.summary.capped_stages = p.capped_stages;
+        if first_band {
+            self.protocol.events.push(format!(
+                "shear band detected at ΔM/M0 = {:.3}: {:.0}° from the horizontal, {:.1} grains thick",
+                report.metrics.mass_loss, report.metrics.band_angle_deg, report.metrics.band_thickness_grains
+            ));
+            self.flush_events()?;
+        }
+        if logging {
+            if let Some(rec) = &self.recorder {
+                let p = &self.protocol;
+                let scalars = report.metrics.plot_scalars();
+                let hists: Vec<(&str, &crate::measure::Histogram)> = [("radius", report.radius_hist.as_ref()), ("normal_force", report.force_hist.as_ref())]
+                    .into_iter()
+                    .filter_map(|(n, h)| h.map(|h| (n, h)))
+                    .collect();
+                let polar: Vec<(&str, &[f64])> = report.polar.iter().map(|(n, v)| (*n, v.as_slice())).collect();
+                rec.log_stage(&StageData {
+                    stage: p.stage + self.stage_offset,
+                    sim_time: p.world.time,
+                    grains: &p.world.grains,
+                    walls: &p.world.walls,
+                    contacts: &report.contacts,
+                    ref_pos: (p.ref_pos.len() == p.world.grains.len()).then_some(p.ref_pos.as_slice()),
+                    strain: report.strain.as_ref(),
+                    circles: &report.circles,
+                    scalars: &scalars,
+                    histograms: &hists,
+                    polar: &polar,
+                    bounds: p.world.bounds(),
+                })?;
+                rec.flush()?;
+            }
+        }
+        self.last = Some(report);
+        Ok(())
+    }
+}
+
+/// Run a scene headless to the end (or until `stop` is raised), writing its outputs as it goes.
+/// The metrics file holds every completed stage even when the run is interrupted or fails.
+pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary> {
+    let outputs = Outputs::new(&scene, opts.out.as_deref());
+    if let Some(dir) = outputs.rrd.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create the output folder {}", dir.display()))?;
+    }
+    let metrics = MetricsWriter::create(&outputs.metrics)
+        .with_context(|| format!("cannot write {}", outputs.metrics.display()))?;
+    let recorder = if opts.no_record {
+        None
+    } else {
+        Some(
+            Recorder::to_file(&outputs.rrd, "psdem", &scene.name)
+                .with_context(|| format!("cannot write {}", outputs.rrd.display()))?
+                .with_config(scene.file.record.clone()),
+        )
+    };
+    let threads = if opts.threads > 0 { opts.threads } else { scene.file.time.threads };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("cannot start the thread pool")?;
+    pool.install(|| match scene.file.dim {
+        2 => run_dim::<D2>(scene, recorder, metrics, opts, &outputs, stop),
+        _ => run_dim::<D3>(scene, recorder, metrics, opts, &outputs, stop),
+    })
+}
+
+fn run_dim<D: Dim>(
+    scene: Scene,
+    recorder: Option<Recorder>,
+    metrics: MetricsWriter,
+    opts: &RunOptions,
+    outputs: &Outputs,
+    stop: &AtomicBool,
+) -> Result<Summary> {
+    let target = scene.file.dissolution.target_mass_loss;
+    let mut s = Session::<D>::new(scene, recorder, Some(metrics), !opts.no_cache)?;
+    s.protocol.world.parallel = rayon::current_num_threads() > 1;
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {msg} (ETA {eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut printed = 0;
+    let result = (|| -> Result<()> {
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                s.summary.interrupted = true;
+                s.log.push("interrupted: the outputs hold every completed stage".into());
+                return Ok(());
+            }
+            let progress = s.advance(2000)?;
+            for line in &s.log[printed..] {
+                bar.println(format!("  {line}"));
+            }
+            printed = s.log.len();
+            let p = &s.protocol;
+            if p.phase == Phase::Dissolving || p.phase == Phase::Done {
+                bar.set_position(((p.mass_loss() / target).clamp(0.0, 1.0) * 1000.0) as u64);
+                let k0 = s.last.as_ref().map_or(f64::NAN, |r| r.metrics.k0);
+                bar.set_message(format!("stage {} ΔM/M0 = {:.4} K0 = {:.3}", p.stage, p.mass_loss(), k0));
+            } else {
+                bar.set_message(format!("{} — step {}", p.phase.label(), p.world.steps));
+                bar.tick();
+            }
+            if progress == Progress::Finished || s.finished() {
+                return Ok(());
+            }
+        }
+    })();
+    bar.finish_and_clear();
+    if s.protocol.failure.is_some() {
+        s.summary.interrupted = true;
+    }
+    if let Err(e) = &result {
+        s.summary.interrupted = true;
+        s.log.push(format!("stopped by an error: {e:#}"));
+    }
+    s.summary.wall_time_s = s.start.elapsed().as_secs_f64();
+    s.summary.steps = s.protocol.world.steps;
+    s.summary
+        .write(&outputs.summary)
+        .with_context(|| format!("cannot write {}", outputs.summary.display()))?;
+    if let Some(rec) = &s.recorder {
+        rec.flush()?;
+    }
+    result?;
+    if let Some(f) = &s.protocol.failure {
+        bail!("the run stopped: {f} (the outputs hold every completed stage)");
+    }
+    if s.protocol.world.grains.is_empty() && s.protocol.scene.paper().is_some() {
+        bail!("every grain dissolved away");
+    }
+    Ok(s.summary.clone())
+}
+
+/// The short table printed at the end of a run.
+pub fn summary_table(s: &Summary) -> String {
+    let opt = |v: Option<f64>, unit: &str| v.map_or("—".to_owned(), |x| format!("{x:.1}{unit}"));
+    let rows = [
+        ("scene", s.scene.clone()),
+        ("grains", format!("{} ({}D)", s.grains, s.dim)),
+        ("stages", format!("{} ({} hit the step cap)", s.stages, s.capped_stages)),
+        ("mass loss", format!("{:.4}", s.mass_loss_final)),
+        ("porosity", format!("{:.4} → {:.4}", s.porosity_initial, s.porosity_final)),
+        ("coordination", format!("{:.3} → {:.3}", s.coordination_initial, s.coordination_final)),
+        ("K0", format!("{:.3} initial, min {:.3} at ΔM/M0 = {:.4}", s.k0_initial, s.k0_min, s.mass_loss_at_k0_min)),
+        (
+            "shear band",
+            if s.shear_band.detected {
+                format!("{}, {} thick", opt(s.shear_band.angle_deg, "°"), opt(s.shear_band.thickness_grains, " grains"))
+            } else {
+                "none detected".into()
+            },
+        ),
+        ("steps", s.steps.to_string()),
+        ("wall time", format!("{:.1} s on {} thread(s){}", s.wall_time_s, s.threads, if s.from_checkpoint { ", packing from checkpoint" } else { "" })),
+    ];
+    let mut out = String::new();
+    for (k, v) in rows {
+        out.push_str(&format!("{k:>14}  {v}\n"));
+    }
+    if s.interrupted {
+        out.push_str("   (interrupted: outputs hold the completed stages)\n");
+    }
+    out
+}

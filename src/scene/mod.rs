@@ -1,0 +1,432 @@
+//! Scene files: parse (TOML → [`SceneFile`]), override (`--set key=value`), then validate into
+//! a [`Scene`] that the rest of psdem can trust.
+//!
+//! Every failure is a [`SceneError`] naming the file, the key and what is allowed.
+
+pub mod build;
+mod file;
+mod generate;
+
+pub use build::build_world;
+pub use file::*;
+pub use build::default_fraction;
+pub use generate::{GrainInit, Rng, read_csv};
+
+use std::path::{Path, PathBuf};
+
+use crate::physics::ContactLaw;
+
+/// What was wrong with a scene, and where.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}: {key}: {message}")]
+pub struct SceneError {
+    /// The scene file (or `--set`).
+    pub file: String,
+    /// The offending key, dotted (`dissolution.beta`), or `-` for the whole file.
+    pub key: String,
+    /// What is wrong and what is allowed.
+    pub message: String,
+}
+
+/// A parsed and validated scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// The scene's name (outputs go to `recordings/<name>.*`).
+    pub name: String,
+    /// Where it came from (for messages).
+    pub origin: String,
+    /// Folder that relative paths in the scene are resolved against.
+    pub base_dir: PathBuf,
+    /// The validated contents.
+    pub file: SceneFile,
+}
+
+impl Scene {
+    /// Read, override and validate a scene file.
+    pub fn load(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            file: origin.clone(),
+            key: "-".into(),
+            message: format!("cannot read the scene file: {e}"),
+        })?;
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_owned();
+        Self::from_str(&text, &origin, base_dir, &stem, sets)
+    }
+
+    /// Parse, override and validate scene text.
+    pub fn from_str(
+        text: &str,
+        origin: &str,
+        base_dir: PathBuf,
+        default_name: &str,
+        sets: &[String],
+    ) -> Result<Scene, SceneError> {
+        let err = |key: &str, message: String| SceneError {
+            file: origin.to_owned(),
+            key: key.to_owned(),
+            message,
+        };
+        // Parse straight from the text first: its errors carry line and column.
+        let mut file: SceneFile = toml::from_str(text).map_err(|e| {
+            err("-", format!("not a valid scene: {}", e.to_string().trim_end()))
+        })?;
+        if !sets.is_empty() {
+            let mut value: toml::Value = toml::from_str(text).map_err(|e| err("-", e.to_string()))?;
+            for s in sets {
+                apply_set(&mut value, s).map_err(|m| err(&format!("--set {s}"), m))?;
+            }
+            // A [protocol] table made by --set takes the default kind, the paper's protocol.
+            if let Some(p) = value.get_mut("protocol").and_then(toml::Value::as_table_mut) {
+                p.entry("kind").or_insert_with(|| toml::Value::String("paper".into()));
+            }
+            file = value.try_into().map_err(|e: toml::de::Error| {
+                // Name the override the message is about when one matches.
+                let msg = e.message().trim_end().to_owned();
+                let key = sets
+                    .iter()
+                    .filter_map(|s| s.split_once('=').map(|(k, _)| k.trim()))
+                    .find(|k| k.rsplit('.').next().is_some_and(|leaf| msg.contains(leaf)))
+                    .map_or_else(|| "--set".to_owned(), |k| k.to_owned());
+                err(&key, format!("{msg} (after applying --set {})", sets.join(", --set ")))
+            })?;
+        }
+        let name = file.name.clone().unwrap_or_else(|| default_name.to_owned());
+        let scene = Scene { name, origin: origin.to_owned(), base_dir, file };
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Resolve a path written in the scene relative to the scene's folder.
+    pub fn resolve(&self, p: &str) -> PathBuf {
+        let p = Path::new(p);
+        if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+    }
+
+    fn err(&self, key: &str, message: impl Into<String>) -> SceneError {
+        SceneError { file: self.origin.clone(), key: key.to_owned(), message: message.into() }
+    }
+
+    /// Check every value against what is allowed.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let f = &self.file;
+        let dim = f.dim as usize;
+        if dim != 2 && dim != 3 {
+            return Err(self.err("dim", format!("must be 2 or 3, got {}", f.dim)));
+        }
+        let positive = |key: &str, v: f64| -> Result<(), SceneError> {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(self.err(key, format!("must be a positive number, got {v}"))) }
+        };
+        let in_range = |key: &str, v: f64, lo: f64, hi: f64| -> Result<(), SceneError> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(self.err(key, format!("must lie in [{lo}, {hi}], got {v}")))
+            }
+        };
+        if f.domain.size.len() != dim {
+            return Err(self.err("box.size", format!("needs {dim} numbers for a {dim}D scene, got {}", f.domain.size.len())));
+        }
+        for (a, &s) in f.domain.size.iter().enumerate() {
+            positive(&format!("box.size[{a}]"), s)?;
+        }
+        in_range("box.wall_friction", f.domain.wall_friction, 0.0, 100.0)?;
+        in_range("box.gravity", f.domain.gravity, 0.0, 1e4)?;
+        for name in &f.domain.open {
+            if wall_indices(name, dim).is_none() {
+                return Err(self.err("box.open", format!("unknown wall `{name}`: use {}", wall_names(dim))));
+            }
+        }
+        for m in &f.domain.moving {
+            match wall_indices(&m.wall, dim) {
+                Some(w) if w.len() == 1 => {}
+                _ => return Err(self.err("box.moving.wall", format!("unknown wall `{}`: use {}", m.wall, wall_names(dim)))),
+            }
+            if !m.velocity.is_finite() {
+                return Err(self.err("box.moving.velocity", "must be finite"));
+            }
+        }
+        self.validate_grains(dim)?;
+        let mat = &f.material;
+        positive("material.density", mat.density)?;
+        in_range("material.friction", mat.friction, 0.0, 100.0)?;
+        match mat.law {
+            ContactLaw::Linear { kn, ks } => {
+                positive("material.law.kn", kn)?;
+                positive("material.law.ks", ks)?;
+            }
+            ContactLaw::HertzMindlin { shear_modulus, poisson } => {
+                positive("material.law.shear_modulus", shear_modulus)?;
+                in_range("material.law.poisson", poisson, 0.0, 0.499)?;
+            }
+        }
+        let d = &mat.damping;
+        if !(d.restitution > 0.0 && d.restitution <= 1.0) {
+            return Err(self.err("material.damping.restitution", format!("must lie in (0, 1], got {}", d.restitution)));
+        }
+        in_range("material.damping.gamma_n", d.gamma_n, 0.0, 1e15)?;
+        in_range("material.damping.gamma_t", d.gamma_t, 0.0, 1e15)?;
+        in_range("material.damping.local", d.local, 0.0, 0.99)?;
+        if let Some(fr) = f.time.fraction {
+            in_range("time.fraction", fr, 1e-6, 1.0)?;
+        }
+        if let Some(dt) = f.time.dt {
+            positive("time.dt", dt)?;
+        }
+        in_range("time.skin", f.time.skin, 1e-3, 10.0)?;
+        in_range("time.threads", f.time.threads as f64, 0.0, 1024.0)?;
+        match &f.protocol {
+            ProtocolSpec::Paper(p) => {
+                positive("protocol.stress", p.stress)?;
+                in_range("protocol.hr", p.hr, 0.0, 1.0)?;
+                in_range("protocol.relax_damping", p.relax_damping, 0.0, 0.99)?;
+                positive("protocol.tolerance", p.tolerance)?;
+                positive("protocol.inertial_limit", p.inertial_limit)?;
+                positive("protocol.stress_tolerance", p.stress_tolerance)?;
+                if p.max_steps == 0 {
+                    return Err(self.err("protocol.max_steps", "must be at least 1"));
+                }
+            }
+            ProtocolSpec::FreeRun { duration, frame_interval } => {
+                positive("protocol.duration", *duration)?;
+                in_range("protocol.frame_interval", *frame_interval, 0.0, f64::MAX)?;
+            }
+        }
+        let ds = &f.dissolution;
+        in_range("dissolution.alpha", ds.alpha, 0.0, f64::MAX)?;
+        in_range("dissolution.beta", ds.beta, 1.0, 2.0)?;
+        in_range("dissolution.target_mass_loss", ds.target_mass_loss, 1e-6, 0.99)?;
+        in_range("dissolution.max_shrink_fraction", ds.max_shrink_fraction, 1e-9, 0.1)?;
+        in_range("dissolution.removal_fraction", ds.removal_fraction, 0.0, 0.9)?;
+        if ds.shrink_steps == 0 {
+            return Err(self.err("dissolution.shrink_steps", "must be at least 1"));
+        }
+        for (c, circle) in f.measure.circles.iter().enumerate() {
+            if circle.len() != dim + 1 {
+                return Err(self.err(&format!("measure.circles[{c}]"), format!("needs {} numbers (centre fractions and radius fraction), got {}", dim + 1, circle.len())));
+            }
+            for &v in circle {
+                in_range(&format!("measure.circles[{c}]"), v, 0.0, 1.0)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_grains(&self, dim: usize) -> Result<(), SceneError> {
+        match &self.file.grains {
+            GrainsSpec::Generate { count, r_min, r_max, initial_scale } => {
+                if *count > 10_000_000 {
+                    return Err(self.err("grains.count", format!("{count} grains is more than psdem handles (10 million)")));
+                }
+                if !(r_min.is_finite() && *r_min > 0.0) {
+                    return Err(self.err("grains.r_min", format!("must be a positive number, got {r_min}")));
+                }
+                if !(r_max.is_finite() && r_max >= r_min) {
+                    return Err(self.err("grains.r_max", format!("must be ≥ r_min ({r_min}), got {r_max}")));
+                }
+                if !(*initial_scale > 0.0 && *initial_scale <= 1.0) {
+                    return Err(self.err("grains.initial_scale", format!("must lie in (0, 1], got {initial_scale}")));
+                }
+                // Solid volume of the grains at placement size against the box volume.
+                let size = &self.file.domain.size;
+                let box_vol: f64 = size.iter().product();
+                let mean_vol = if dim == 2 {
+                    std::f64::consts::PI * (r_max.powi(3) - r_min.powi(3)) / (3.0 * (r_max - r_min).max(1e-300))
+                } else {
+                    4.0 / 3.0 * std::f64::consts::PI * (r_max.powi(4) - r_min.powi(4)) / (4.0 * (r_max - r_min).max(1e-300))
+                };
+                let mean_vol = if r_max == r_min {
+                    if dim == 2 { std::f64::consts::PI * r_min * r_min } else { 4.0 / 3.0 * std::f64::consts::PI * r_min.powi(3) }
+                } else {
+                    mean_vol
+                };
+                let fraction = *count as f64 * mean_vol * initial_scale.powi(dim as i32) / box_vol;
+                let limit = if dim == 2 { 0.5 } else { 0.35 };
+                if fraction > limit {
+                    return Err(self.err("grains.count", format!(
+                        "{count} grains do not fit the box: at placement size they fill {:.0} % of it, random placement works up to about {:.0} %; use fewer grains, a larger box or a smaller grains.initial_scale",
+                        fraction * 100.0, limit * 100.0)));
+                }
+                for (a, &s) in size.iter().enumerate() {
+                    if s <= 2.0 * r_max * initial_scale {
+                        return Err(self.err("box.size", format!("axis {a} ({s} m) is narrower than one grain")));
+                    }
+                }
+            }
+            GrainsSpec::Csv { path } => {
+                read_csv(&self.resolve(path), dim).map_err(|m| self.err("grains.path", m))?;
+            }
+            GrainsSpec::List { list } => {
+                for (k, g) in list.iter().enumerate() {
+                    let key = format!("grains.list[{k}]");
+                    if g.pos.len() != dim || g.pos.iter().any(|v| !v.is_finite()) {
+                        return Err(self.err(&format!("{key}.pos"), format!("needs {dim} finite numbers")));
+                    }
+                    if !(g.r.is_finite() && g.r > 0.0) {
+                        return Err(self.err(&format!("{key}.r"), "must be a positive number"));
+                    }
+                    if !(g.vel.is_empty() || g.vel.len() == dim) || g.vel.iter().any(|v| !v.is_finite()) {
+                        return Err(self.err(&format!("{key}.vel"), format!("needs {dim} finite numbers (or leave it out)")));
+                    }
+                    let spin_len = if dim == 2 { 1 } else { 3 };
+                    if !(g.spin.is_empty() || g.spin.len() == spin_len) || g.spin.iter().any(|v| !v.is_finite()) {
+                        return Err(self.err(&format!("{key}.spin"), format!("needs {spin_len} finite number(s) (or leave it out)")));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The paper protocol's parameters, if the scene runs it.
+    pub fn paper(&self) -> Option<&PaperProtocol> {
+        match &self.file.protocol {
+            ProtocolSpec::Paper(p) => Some(p),
+            ProtocolSpec::FreeRun { .. } => None,
+        }
+    }
+}
+
+/// Wall indices (2 per axis: lower then upper, axis by axis) that a name refers to.
+pub fn wall_indices(name: &str, dim: usize) -> Option<Vec<usize>> {
+    let v = dim - 1;
+    let one = |axis: usize, upper: bool| Some(vec![2 * axis + upper as usize]);
+    match (name, dim) {
+        ("left", _) => one(0, false),
+        ("right", _) => one(0, true),
+        ("bottom", _) => one(v, false),
+        ("top", _) => one(v, true),
+        ("front", 3) => one(1, false),
+        ("back", 3) => one(1, true),
+        ("x", _) => Some(vec![0, 1]),
+        ("y", _) => Some(vec![2, 3]),
+        ("z", 3) => Some(vec![4, 5]),
+        ("all", _) => Some((0..2 * dim).collect()),
+        _ => None,
+    }
+}
+
+fn wall_names(dim: usize) -> &'static str {
+    if dim == 2 { "left, right, bottom, top, x, y or all" } else { "left, right, front, back, bottom, top, x, y, z or all" }
+}
+
+/// Apply one `key=value` override to a TOML tree. The value is read as TOML (numbers,
+/// booleans, arrays, inline tables) and otherwise taken as a string.
+pub fn apply_set(root: &mut toml::Value, set: &str) -> Result<(), String> {
+    let (key, raw) = set
+        .split_once('=')
+        .ok_or_else(|| "expected key=value, e.g. --set dissolution.beta=2".to_owned())?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err("the key is empty".into());
+    }
+    let value = match toml::from_str::<toml::Table>(&format!("v = {}", raw.trim())) {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.trim().to_owned())),
+        Err(_) => toml::Value::String(raw.trim().to_owned()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut node = root;
+    for (n, part) in parts.iter().enumerate() {
+        let table = node.as_table_mut().ok_or_else(|| {
+            format!("`{}` is not a table, so it has no key `{part}`", parts[..n].join("."))
+        })?;
+        if n + 1 == parts.len() {
+            table.insert((*part).to_owned(), value);
+            return Ok(());
+        }
+        node = table.entry((*part).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    Ok(())
+}
+
+/// The scenes shipped in `assets/scenes/`, by name.
+pub const PRESETS: &[&str] = &[
+    "demo-2d",
+    "paper-2d-confined",
+    "paper-2d-confined-quadratic",
+    "paper-2d-confined-hr80",
+    "paper-2d-free-surface",
+    "paper-2d-isotropic",
+    "paper-3d-confined",
+];
+
+/// Find a scene by path, or by preset name in `assets/scenes/` (next to the executable's
+/// crate, or under the current folder).
+pub fn find_scene(arg: &str) -> PathBuf {
+    let p = PathBuf::from(arg);
+    if p.exists() {
+        return p;
+    }
+    let name = arg.trim_end_matches(".toml");
+    for base in [PathBuf::from("assets/scenes"), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/scenes")] {
+        let c = base.join(format!("{name}.toml"));
+        if c.exists() {
+            return c;
+        }
+    }
+    p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MIN: &str = r#"
+dim = 2
+[grains]
+source = "generate"
+count = 50
+r_min = 0.4e-3
+r_max = 0.6e-3
+[material]
+law = { style = "linear", kn = 1e8, ks = 1e8 }
+[box]
+size = [0.02, 0.02]
+"#;
+
+    fn load(text: &str, sets: &[&str]) -> Result<Scene, SceneError> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Scene::from_str(text, "t.toml", PathBuf::new(), "t", &sets)
+    }
+
+    #[test]
+    fn a_minimal_scene_takes_the_paper_defaults() {
+        let s = load(MIN, &[]).expect("valid");
+        let p = s.paper().expect("paper protocol by default");
+        assert_eq!(p.stress, 1e5);
+        assert_eq!(s.file.material.friction, 0.5);
+        assert_eq!(s.file.dissolution.beta, 1.0);
+    }
+
+    #[test]
+    fn set_overrides_values_and_rejects_unknown_keys() {
+        let s = load(MIN, &["dissolution.beta=2", "protocol.hr=0.8"]).expect("valid");
+        assert_eq!(s.file.dissolution.beta, 2.0);
+        assert_eq!(s.paper().map(|p| p.hr), Some(0.8));
+        let e = load(MIN, &["dissolution.betta=2"]).expect_err("unknown key");
+        assert!(e.to_string().contains("betta"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        for (set, key) in [
+            ("dissolution.alpha=-1", "dissolution.alpha"),
+            ("dissolution.beta=3", "dissolution.beta"),
+            ("protocol.hr=1.5", "protocol.hr"),
+            ("grains.r_min=1e-3", "grains.r_max"),
+            ("grains.count=100000", "grains.count"),
+            ("dim=4", "dim"),
+            ("box.open=[\"roof\"]", "box.open"),
+        ] {
+            let e = load(MIN, &[set]).expect_err(set);
+            assert_eq!(e.key, key, "{set}: {e}");
+        }
+        let e = load("dim = 2\n[grains\n", &[]).expect_err("not toml");
+        assert!(e.to_string().contains("not a valid scene"), "{e}");
+        let e = load(&format!("{MIN}\nbogus = 1\n"), &[]).expect_err("unknown key");
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let e = load(MIN, &["dissolution.beta=\"two\""]).expect_err("wrong type");
+        assert!(e.to_string().contains("beta") || e.to_string().contains("float"), "{e}");
+    }
+}

@@ -1,0 +1,437 @@
+//! One time step, velocity Verlet, in five stages:
+//!
+//! 1. **kick + drift**: v += ½Δt (F + F_damp)/m, x += Δt v (rotations likewise); moving and
+//!    servo walls advance; the largest displacement since the last neighbour build is tracked;
+//! 2. **neighbours**: rebuild the Verlet list when a grain may have crossed half the skin;
+//! 3. **forces**: grain–grain contacts, grain–wall contacts, gravity (ΣF_N per grain and the
+//!    force and stiffness on each wall are gathered here);
+//! 4. **kick**: v += ½Δt (F + F_damp)/m;
+//! 5. **servo**: servo walls set their next velocity from the stress they measured.
+//!
+//! Local (Cundall) damping enters only the kicks; `grains.force` keeps the undamped net force,
+//! so the unbalanced-force ratio measures true equilibrium.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::{Side, World, WallMode};
+use crate::math::{Dim, VectorOps};
+use crate::physics::{LawConsts, PairInput, pair_force, pair_force_law};
+
+/// Grains per rayon task in the element-wise loops.
+const MIN_LEN: usize = 1024;
+
+/// Servo gain `a` of REFERENCE §4 and the cap on a servo wall's travel per step, as a fraction
+/// of the mean grain radius.
+pub const SERVO_GAIN: f64 = 0.5;
+/// See [`SERVO_GAIN`].
+pub const SERVO_MAX_STEP: f64 = 1e-3;
+
+impl<D: Dim> World<D> {
+    /// Advance one time step. See the module documentation for the order of the stages.
+    pub fn step(&mut self) {
+        let t0 = Instant::now();
+        let moved = self.kick_drift();
+        let t1 = Instant::now();
+        self.update_neighbours(moved);
+        let t2 = Instant::now();
+        let c = LawConsts::new(&self.material, self.dt);
+        self.pair_forces(&c);
+        let t3 = Instant::now();
+        self.wall_and_body_forces(&c);
+        let t4 = Instant::now();
+        self.kick();
+        self.servo();
+        self.time += self.dt;
+        self.steps += 1;
+        let t5 = Instant::now();
+        self.times.integrate += (t1 - t0).as_secs_f64() + (t5 - t4).as_secs_f64() * 0.5;
+        self.times.neighbours += (t2 - t1).as_secs_f64();
+        self.times.contacts += (t3 - t2).as_secs_f64();
+        self.times.walls += (t4 - t3).as_secs_f64() + (t5 - t4).as_secs_f64() * 0.5;
+    }
+
+    /// Compute forces for the current state without moving anything (after building a world,
+    /// so that the first kick uses real forces).
+    pub fn refresh_forces(&mut self) {
+        self.update_neighbours(f64::INFINITY);
+        let c = LawConsts::new(&self.material, self.dt);
+        self.pair_forces(&c);
+        self.wall_and_body_forces(&c);
+    }
+
+    /// Grain–grain forces, on one thread or many (same bits), with the law fixed at compile time.
+    fn pair_forces(&mut self, c: &LawConsts) {
+        match (self.use_threads(), c.hertz) {
+            (false, false) => self.pair_forces_serial::<false>(c),
+            (false, true) => self.pair_forces_serial::<true>(c),
+            (true, false) => self.pair_forces_parallel::<false>(c),
+            (true, true) => self.pair_forces_parallel::<true>(c),
+        }
+    }
+
+    fn use_threads(&self) -> bool {
+        self.parallel && rayon::current_num_threads() > 1
+    }
+
+    /// Half kick then drift; returns the largest (displacement + growth) since the last build.
+    fn kick_drift(&mut self) -> f64 {
+        let (h, dt) = (0.5 * self.dt, self.dt);
+        let c = self.material.damping.local;
+        let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
+        let g = &mut self.grains;
+        let moved = if g.len() == self.build_pos.len() {
+            let (force, torque, im, ii, radius) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia, &g.radius);
+            let (bp, br) = (&self.build_pos, &self.build_radius);
+            let one = |k: usize, x: &mut D::Vector, v: &mut D::Vector, w: &mut D::Angular| -> f64 {
+                let (f, t) = (force[k], torque[k]);
+                *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
+                *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+                *x += *v * dt;
+                (*x - bp[k]).length() + (radius[k] - br[k]).max(0.0)
+            };
+            if parallel {
+                g.pos
+                    .par_iter_mut()
+                    .zip(g.vel.par_iter_mut())
+                    .zip(g.omega.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(MIN_LEN)
+                    .map(|(k, ((x, v), w))| one(k, x, v, w))
+                    .reduce(|| 0.0, f64::max)
+            } else {
+                g.pos
+                    .iter_mut()
+                    .zip(g.vel.iter_mut())
+                    .zip(g.omega.iter_mut())
+                    .enumerate()
+                    .map(|(k, ((x, v), w))| one(k, x, v, w))
+                    .fold(0.0, f64::max)
+            }
+        } else {
+            f64::INFINITY
+        };
+        let mut wall_moved: f64 = 0.0;
+        for (w, wall) in self.walls.iter_mut().enumerate() {
+            if matches!(wall.mode, WallMode::Moving { .. } | WallMode::Servo { .. }) {
+                if let WallMode::Moving { velocity } = wall.mode {
+                    wall.velocity = velocity;
+                }
+                wall.position += wall.velocity * dt;
+            }
+            if let Some(&b) = self.build_wall_pos.get(w) {
+                wall_moved = wall_moved.max((wall.position - b).abs());
+            }
+        }
+        // Two grains approach each other by at most 2·moved; a grain and a wall by
+        // moved + wall_moved. Either must stay below the skin.
+        (2.0 * moved).max(moved + wall_moved)
+    }
+
+    fn update_neighbours(&mut self, moved: f64) {
+        if !(self.dirty || moved >= self.skin || self.build_pos.len() != self.grains.len()) {
+            return;
+        }
+        let g = &self.grains;
+        self.pairs.rebuild(&g.pos, &g.radius, self.skin);
+        // Wall candidates, sorted by (grain, wall), with their history carried over.
+        let mut wi = Vec::new();
+        let mut ww = Vec::new();
+        for k in 0..g.len() {
+            for (w, wall) in self.walls.iter().enumerate() {
+                if wall.present() && wall.gap(D::get(g.pos[k], wall.axis), g.radius[k]) < self.skin {
+                    wi.push(k as u32);
+                    ww.push(w as u32);
+                }
+            }
+        }
+        let (oi, ow): (Vec<u32>, Vec<u32>) = self.wall_pairs.iter().copied().unzip();
+        self.wall_ft = super::neighbours::carry_history(&oi, &ow, &self.wall_ft, &wi, &ww);
+        self.wall_fn = vec![0.0; wi.len()];
+        self.wall_pairs = wi.into_iter().zip(ww).collect();
+        self.build_pos.clone_from(&g.pos);
+        self.build_radius.clone_from(&g.radius);
+        self.build_wall_pos = self.walls.iter().map(|w| w.position).collect();
+        self.dirty = false;
+        self.rebuilds += 1;
+    }
+
+    /// The contact of pair `(i, j)`, or `None` when the two grains do not touch.
+    #[inline(always)]
+    fn pair_contact<const HERTZ: bool>(
+        c: &LawConsts,
+        g: &super::Grains<D>,
+        i: usize,
+        j: usize,
+        ft_old: D::Vector,
+    ) -> Option<crate::physics::PairOutput<D>> {
+        let dx = g.pos[j] - g.pos[i];
+        let d2 = dx.length_squared();
+        let (ri, rj) = (g.radius[i], g.radius[j]);
+        let rs = ri + rj;
+        if d2 >= rs * rs || d2 == 0.0 {
+            return None;
+        }
+        let d = d2.sqrt();
+        let n = dx / d;
+        let vrel = (g.vel[j] + D::ang_cross(g.omega[j], n * (-rj)))
+            - (g.vel[i] + D::ang_cross(g.omega[i], n * ri));
+        let input = PairInput {
+            n,
+            delta: rs - d,
+            vrel,
+            rstar: if HERTZ { ri * rj / rs } else { 0.0 },
+            mstar: if c.needs_mass { g.mass[i] * g.mass[j] / (g.mass[i] + g.mass[j]) } else { 0.0 },
+            ft_old,
+            mu: c.mu,
+            wall: false,
+        };
+        Some(pair_force_law::<D, HERTZ>(c, &input))
+    }
+
+    fn pair_forces_serial<const HERTZ: bool>(&mut self, c: &LawConsts) {
+        let g = &mut self.grains;
+        g.force.fill(D::Vector::ZERO);
+        g.torque.fill(D::Angular::ZERO);
+        g.sum_fn.fill(0.0);
+        let pl = &mut self.pairs;
+        for p in 0..pl.i.len() {
+            let (i, j) = (pl.i[p] as usize, pl.j[p] as usize);
+            match Self::pair_contact::<HERTZ>(c, g, i, j, pl.ft[p]) {
+                Some(out) => {
+                    g.force[i] += out.force_i;
+                    g.force[j] -= out.force_i;
+                    g.torque[i] += out.cross * g.radius[i];
+                    g.torque[j] += out.cross * g.radius[j];
+                    let f = out.fn_.max(0.0);
+                    g.sum_fn[i] += f;
+                    g.sum_fn[j] += f;
+                    pl.ft[p] = out.ft_spring;
+                    pl.fn_[p] = out.fn_;
+                }
+                None => {
+                    pl.ft[p] = D::Vector::ZERO;
+                    pl.fn_[p] = f64::NAN;
+                }
+            }
+        }
+    }
+
+    /// Same result as `pair_forces_serial`, bit for bit: pair forces in parallel, then
+    /// each grain sums its pairs in ascending pair order (the serial loop's order).
+    fn pair_forces_parallel<const HERTZ: bool>(&mut self, c: &LawConsts) {
+        let g = &self.grains;
+        let pl = &mut self.pairs;
+        let (pi, pj) = (&pl.i, &pl.j);
+        pl.ft
+            .par_iter_mut()
+            .zip(pl.fn_.par_iter_mut())
+            .zip(pl.force.par_iter_mut().zip(pl.cross.par_iter_mut()))
+            .enumerate()
+            .with_min_len(MIN_LEN)
+            .for_each(|(p, ((ft, fnp), (fp, cp)))| {
+                match Self::pair_contact::<HERTZ>(c, g, pi[p] as usize, pj[p] as usize, *ft) {
+                    Some(out) => {
+                        *ft = out.ft_spring;
+                        *fnp = out.fn_;
+                        *fp = out.force_i;
+                        *cp = out.cross;
+                    }
+                    None => {
+                        *ft = D::Vector::ZERO;
+                        *fnp = f64::NAN;
+                    }
+                }
+            });
+        let (adj_start, adj, pfn, pforce, pcross) = (&pl.adj_start, &pl.adj, &pl.fn_, &pl.force, &pl.cross);
+        let g = &mut self.grains;
+        let radius = &g.radius;
+        g.force
+            .par_iter_mut()
+            .zip(g.torque.par_iter_mut().zip(g.sum_fn.par_iter_mut()))
+            .enumerate()
+            .with_min_len(MIN_LEN)
+            .for_each(|(k, (f, (t, s)))| {
+                let mut fa = D::Vector::ZERO;
+                let mut ta = D::Angular::ZERO;
+                let mut sa = 0.0;
+                for &e in &adj[adj_start[k] as usize..adj_start[k + 1] as usize] {
+                    let p = (e >> 1) as usize;
+                    let fnp = pfn[p];
+                    if fnp.is_nan() {
+                        continue;
+                    }
+                    if e & 1 == 0 {
+                        fa += pforce[p];
+                    } else {
+                        fa -= pforce[p];
+                    }
+                    ta += pcross[p] * radius[k];
+                    sa += fnp.max(0.0);
+                }
+                *f = fa;
+                *t = ta;
+                *s = sa;
+            });
+    }
+
+    fn wall_and_body_forces(&mut self, c: &LawConsts) {
+        for wall in &mut self.walls {
+            wall.force = 0.0;
+            wall.stiffness = 0.0;
+            wall.contacts = 0;
+        }
+        let g = &mut self.grains;
+        for q in 0..self.wall_pairs.len() {
+            let (k, w) = (self.wall_pairs[q].0 as usize, self.wall_pairs[q].1 as usize);
+            let wall = &mut self.walls[w];
+            let r = g.radius[k];
+            let gap = wall.gap(D::get(g.pos[k], wall.axis), r);
+            if gap >= 0.0 || !wall.present() {
+                self.wall_ft[q] = D::Vector::ZERO;
+                self.wall_fn[q] = 0.0;
+                continue;
+            }
+            let n = D::unit(wall.axis) * (-wall.side.inward());
+            let vwall = D::unit(wall.axis) * wall.velocity;
+            let vrel = vwall - (g.vel[k] + D::ang_cross(g.omega[k], n * r));
+            let input = PairInput::<D> {
+                n,
+                delta: -gap,
+                vrel,
+                rstar: r,
+                mstar: g.mass[k],
+                ft_old: self.wall_ft[q],
+                mu: wall.friction,
+                wall: true,
+            };
+            let out = pair_force(c, &input);
+            g.force[k] += out.force_i;
+            g.torque[k] += out.cross * r;
+            g.sum_fn[k] += out.fn_.max(0.0);
+            self.wall_ft[q] = out.ft_spring;
+            self.wall_fn[q] = out.fn_;
+            wall.force += out.fn_.max(0.0);
+            wall.stiffness += out.kn;
+            wall.contacts += 1;
+        }
+        let grav = self.gravity;
+        if grav != D::Vector::ZERO {
+            for k in 0..g.len() {
+                g.force[k] += grav * g.mass[k];
+            }
+        }
+    }
+
+    fn kick(&mut self) {
+        let h = 0.5 * self.dt;
+        let c = self.material.damping.local;
+        let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
+        let g = &mut self.grains;
+        let (force, torque, im, ii) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia);
+        let one = |k: usize, v: &mut D::Vector, w: &mut D::Angular| {
+            let (f, t) = (force[k], torque[k]);
+            *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
+            *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+        };
+        if parallel {
+            g.vel
+                .par_iter_mut()
+                .zip(g.omega.par_iter_mut())
+                .enumerate()
+                .with_min_len(MIN_LEN)
+                .for_each(|(k, (v, w))| one(k, v, w));
+        } else {
+            g.vel.iter_mut().zip(g.omega.iter_mut()).enumerate().for_each(|(k, (v, w))| one(k, v, w));
+        }
+    }
+
+    /// Servo walls (REFERENCE §4): v = a A (σ_target − σ) / (k_sum Δt) towards the grains,
+    /// capped at [`SERVO_MAX_STEP`] mean radii per step.
+    fn servo(&mut self) {
+        if !self.walls.iter().any(|w| matches!(w.mode, WallMode::Servo { .. })) {
+            return;
+        }
+        let (lo, hi) = self.wall_box();
+        let n = self.grains.len().max(1) as f64;
+        let r_mean = self.grains.radius.iter().sum::<f64>() / n;
+        let cap = SERVO_MAX_STEP * r_mean / self.dt;
+        for wall in &mut self.walls {
+            if let WallMode::Servo { stress } = wall.mode {
+                let area = D::cross_section(hi - lo, wall.axis);
+                let measured = wall.force / area;
+                let inward = if wall.stiffness > 0.0 {
+                    SERVO_GAIN * area * (stress - measured) / (wall.stiffness * self.dt)
+                } else {
+                    cap
+                };
+                wall.velocity = wall.side.inward() * inward.clamp(-cap, cap);
+            }
+        }
+    }
+
+    /// The box spanned by the present walls (absent walls: the grains' extent).
+    pub fn wall_box(&self) -> (D::Vector, D::Vector) {
+        self.bounds()
+    }
+
+    /// Normal stress on wall `w` (Pa; force per unit length in 2D of unit thickness).
+    pub fn wall_stress(&self, w: usize) -> f64 {
+        let (lo, hi) = self.wall_box();
+        let wall = &self.walls[w];
+        wall.force / D::cross_section(hi - lo, wall.axis)
+    }
+
+    /// Elastic energy stored in the contacts' normal and tangential springs (J).
+    pub fn elastic_energy(&self) -> f64 {
+        let c = LawConsts::new(&self.material, self.dt);
+        let g = &self.grains;
+        let normal = |delta: f64, rstar: f64, wall: bool| {
+            if c.hertz {
+                let e = if wall { c.e_gw } else { c.e_gg };
+                8.0 / 15.0 * e * rstar.sqrt() * delta.powf(2.5)
+            } else {
+                0.5 * c.kn * delta * delta
+            }
+        };
+        let tangential = |ft: D::Vector, delta: f64, rstar: f64, wall: bool| {
+            let kt = if c.hertz {
+                8.0 * (if wall { c.g_gw } else { c.g_gg }) * (rstar * delta).sqrt()
+            } else {
+                c.kt
+            };
+            if kt > 0.0 { 0.5 * ft.length_squared() / kt } else { 0.0 }
+        };
+        let mut e = 0.0;
+        for p in 0..self.pairs.len() {
+            let (i, j) = (self.pairs.i[p] as usize, self.pairs.j[p] as usize);
+            let d = (g.pos[j] - g.pos[i]).length();
+            let delta = g.radius[i] + g.radius[j] - d;
+            if delta > 0.0 {
+                let rstar = g.radius[i] * g.radius[j] / (g.radius[i] + g.radius[j]);
+                e += normal(delta, rstar, false) + tangential(self.pairs.ft[p], delta, rstar, false);
+            }
+        }
+        for (q, &(k, w)) in self.wall_pairs.iter().enumerate() {
+            let wall = &self.walls[w as usize];
+            let delta = -wall.gap(D::get(g.pos[k as usize], wall.axis), g.radius[k as usize]);
+            if delta > 0.0 && wall.present() {
+                let r = g.radius[k as usize];
+                e += normal(delta, r, true) + tangential(self.wall_ft[q], delta, r, true);
+            }
+        }
+        e
+    }
+
+    /// Potential energy in gravity relative to height 0 (J).
+    pub fn gravity_energy(&self) -> f64 {
+        let g = &self.grains;
+        (0..g.len()).map(|k| -g.mass[k] * g.pos[k].dot(self.gravity)).sum()
+    }
+
+    /// Whether a wall at `side` of `axis` is present.
+    pub fn has_wall(&self, axis: usize, side: Side) -> bool {
+        self.walls.iter().any(|w| w.axis == axis && w.side == side && w.present())
+    }
+}

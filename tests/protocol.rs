@@ -1,0 +1,145 @@
+//! The paper's protocol on small scenes: servo stress, zero lateral strain, the mass-loss
+//! formula, reaching the target mass loss with the quasi-static criteria, checkpoints.
+
+use std::path::PathBuf;
+
+use psdem::math::{D2, Dim};
+use psdem::protocol::{Checkpoint, Phase, Progress, Protocol};
+use psdem::report::{StageReport, Wants, wall_stresses};
+use psdem::scene::{Scene, build_world};
+use psdem::world::WallMode;
+
+/// A small 2D paper scene: 400 disks, zero lateral strain at 100 kPa.
+fn small(extra_sets: &[&str]) -> Scene {
+    let text = r#"
+dim = 2
+seed = 3
+[grains]
+source = "generate"
+count = 400
+r_min = 0.4e-3
+r_max = 0.6e-3
+initial_scale = 0.5
+[material]
+law = { style = "linear", kn = 1e8, ks = 1e8 }
+damping = { local = 0.7 }
+[box]
+size = [0.02, 0.0202]
+[protocol]
+kind = "paper"
+growth_steps = 4000
+max_steps = 40000
+[dissolution]
+alpha = 4e-5
+shrink_steps = 200
+target_mass_loss = 0.03
+max_shrink_fraction = 5e-3
+"#;
+    let sets: Vec<String> = extra_sets.iter().map(|s| s.to_string()).collect();
+    Scene::from_str(text, "small.toml", PathBuf::new(), "small", &sets).expect("valid scene")
+}
+
+fn run_to(p: &mut Protocol<D2>, phase: Phase) {
+    for _ in 0..10_000 {
+        if p.phase == phase {
+            return;
+        }
+        p.advance(1000);
+    }
+    panic!("never reached {phase:?}, stuck in {:?}", p.phase);
+}
+
+#[test]
+fn servo_holds_the_vertical_stress_and_side_walls_stay_put() {
+    let mut p = Protocol::<D2>::new(small(&[])).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    let sides: Vec<f64> = p.world.walls[..2].iter().map(|w| w.position).collect();
+    assert!(matches!(p.world.walls[3].mode, WallMode::Servo { .. }), "top wall is servo-controlled");
+    // At equilibrium the top wall's stress is within 1 % of the target.
+    let (sv, sh) = wall_stresses(&p);
+    assert!(((sv - 1e5) / 1e5).abs() < 0.01, "σv = {sv:.1} Pa");
+    let k0 = sh / sv;
+    assert!(k0 > 0.2 && k0 < 1.0, "K0 = {k0}");
+    // Dissolve a few stages: side walls never move (zero lateral strain).
+    for _ in 0..3 {
+        while p.advance(1000) != Progress::StageDone {}
+    }
+    let now: Vec<f64> = p.world.walls[..2].iter().map(|w| w.position).collect();
+    assert_eq!(sides, now, "side walls moved");
+}
+
+#[test]
+fn mass_loss_follows_the_paper_formula() {
+    let mut p = Protocol::<D2>::new(small(&[])).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    let r0: Vec<f64> = p.world.grains.radius.clone();
+    // Shrink one grain by hand: ΔM/M0 = (ΣR0² − ΣR²)/ΣR0².
+    p.world.grains.radius[0] *= 0.5;
+    let s0: f64 = r0.iter().map(|r| r * r).sum();
+    let s1: f64 = p.world.grains.radius.iter().map(|r| r * r).sum();
+    let want = (s0 - s1) / s0;
+    assert!((p.mass_loss() - want).abs() < 1e-14, "{} vs {want}", p.mass_loss());
+    assert!((psdem::measure::mass_loss::<D2>(&r0, &p.world.grains.radius) - want).abs() < 1e-14);
+}
+
+#[test]
+fn a_small_scene_reaches_its_target_with_quasi_static_stages() {
+    let mut p = Protocol::<D2>::new(small(&[])).expect("builds");
+    let mut stages = 0;
+    let tol = p.params().tolerance;
+    for _ in 0..100_000 {
+        match p.advance(1000) {
+            Progress::StageDone if p.phase == Phase::Dissolving || p.phase == Phase::Done => {
+                stages += 1;
+                let b = p.world.balance(1e5);
+                assert!(
+                    b.unbalanced_ratio < tol || p.capped_stages > 0,
+                    "stage {} ended unbalanced ({:.2e}) without being reported as capped",
+                    p.stage,
+                    b.unbalanced_ratio
+                );
+            }
+            Progress::Finished => break,
+            _ => {}
+        }
+        if p.phase == Phase::Done {
+            break;
+        }
+    }
+    assert_eq!(p.phase, Phase::Done);
+    assert!(p.mass_loss() >= 0.03, "mass loss {}", p.mass_loss());
+    assert!(stages >= 3, "{stages} stages");
+    assert_eq!(p.capped_stages, 0, "no stage should need the step cap on this scene");
+    let r = StageReport::measure(&p, 0.0, 0.0, Wants { strain: true, histograms: true, fabric: true, strain_cells: 20 });
+    assert!(r.metrics.porosity > 0.1 && r.metrics.porosity < 0.3, "porosity {}", r.metrics.porosity);
+    assert!(r.metrics.coordination >= r.metrics.coordination_real);
+    assert!(r.strain.is_some() && r.radius_hist.is_some());
+    // K0 from the walls and from the contact stress tensor agree within a few percent.
+    assert!(((r.metrics.k0 - r.metrics.k0_contacts) / r.metrics.k0).abs() < 0.1, "K0 walls {} vs contacts {}", r.metrics.k0, r.metrics.k0_contacts);
+}
+
+#[test]
+fn a_checkpoint_continues_bit_for_bit() {
+    let scene = small(&[]);
+    let mut p = Protocol::<D2>::new(scene.clone()).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    let packed = p.compacted.clone().expect("compacted packing kept");
+    let c = Checkpoint::capture(packed.as_ref(), "k".into());
+    let dir = std::env::temp_dir().join(format!("psdem-ckpt-{}", std::process::id()));
+    let path = dir.join("c.json");
+    c.save(&path).expect("saves");
+    let c = Checkpoint::load(&path, "k").expect("loads");
+    assert!(Checkpoint::load(&path, "other").is_none(), "another key is a miss");
+    let mut w = build_world::<D2>(&scene, None).expect("builds");
+    c.restore(&mut w).expect("restores");
+    let mut q = Protocol::<D2>::with_world(scene, build_world::<D2>(&small(&[]), None).expect("builds"));
+    q.resume_compacted(w);
+    for _ in 0..3 {
+        while p.advance(1000) != Progress::StageDone {}
+        while q.advance(1000) != Progress::StageDone {}
+    }
+    assert_eq!(p.stage, q.stage);
+    let bits = |g: &psdem::world::Grains<D2>| g.pos.iter().flat_map(|v| D2::to_xyz(*v)).map(f64::to_bits).collect::<Vec<_>>();
+    assert!(bits(&p.world.grains) == bits(&q.world.grains), "the restored run diverged");
+    std::fs::remove_dir_all(dir).ok();
+}
