@@ -457,7 +457,9 @@ pub fn converge(scene_path: &Path, opts: &ConvergeOptions) -> Result<ConvergeRep
     let mut settings = Vec::new();
     let mut runs = Vec::new();
     for r in &plan.runs {
-        let read = |p: &Path| std::fs::read_to_string(p).with_context(|| format!("setting `{}`: cannot read {}", r.setting.name, p.display()));
+        let read = |p: &Path| {
+            std::fs::read_to_string(p).with_context(|| format!("setting `{}`: cannot read {}", r.setting.name, p.display()))
+        };
         let mut data = parse_run(&read(&r.files.metrics)?, &read(&r.files.summary)?)
             .with_context(|| format!("setting `{}`: cannot use its outputs {}", r.setting.name, r.files.metrics.display()))?;
         data.reused = r.reuse;
@@ -708,7 +710,7 @@ pub fn clean_curve(xs: &[f64], ys: &[f64]) -> (Vec<f64>, Vec<f64>) {
 /// or for an empty curve. Where several points share `x = q`, the first is taken.
 pub fn interpolate(xs: &[f64], ys: &[f64], q: f64) -> f64 {
     let n = xs.len().min(ys.len());
-    if n == 0 || !(q >= xs[0] && q <= xs[n - 1]) {
+    if n == 0 || !(xs[0]..=xs[n - 1]).contains(&q) {
         return f64::NAN;
     }
     let i = xs[..n].partition_point(|&x| x < q);
@@ -716,7 +718,7 @@ pub fn interpolate(xs: &[f64], ys: &[f64], q: f64) -> f64 {
         return ys[i];
     }
     let t = (q - xs[i - 1]) / (xs[i] - xs[i - 1]);
-    ys[i - 1] + 0.0 * t * (ys[i] - ys[i - 1])
+    ys[i - 1] + t * (ys[i] - ys[i - 1])
 }
 
 /// `points` mass losses evenly spaced from 0 to `end`, both included.
@@ -731,10 +733,15 @@ pub fn on_grid(xs: &[f64], ys: &[f64], grid: &[f64]) -> Vec<f64> {
     grid.iter().map(|&q| interpolate(&x, &y, q)).collect()
 }
 
+/// Differences within this fraction of the values are rounding (interpolating one curve on
+/// another's stages), not error.
+pub const ROUNDING: f64 = 1e-9;
+
 /// RMS and largest magnitude of `run − reference` over the points where both are finite
-/// (NaN, NaN when there are none).
+/// (NaN, NaN when there are none); differences within [`ROUNDING`] count as 0.
 pub fn curve_errors(run: &[f64], reference: &[f64]) -> (f64, f64) {
-    let d: Vec<f64> = run.iter().zip(reference).map(|(a, b)| a - b).filter(|d| d.is_finite()).collect();
+    let diff = |a: f64, b: f64| if (a - b).abs() <= ROUNDING * a.abs().max(b.abs()) { 0.0 } else { a - b };
+    let d: Vec<f64> = run.iter().zip(reference).map(|(&a, &b)| diff(a, b)).filter(|d| d.is_finite()).collect();
     if d.is_empty() {
         return (f64::NAN, f64::NAN);
     }
@@ -772,7 +779,8 @@ impl ErrorSet {
     }
 
     fn from_fields(f: [f64; 7]) -> Self {
-        Self { k0_rms: f[0], k0_max: f[1], porosity_rms: f[2], porosity_max: f[3], settlement_rms: f[4], settlement_max: f[5], band_angle_deg: f[6] }
+        let [k0_rms, k0_max, porosity_rms, porosity_max, settlement_rms, settlement_max, band_angle_deg] = f;
+        Self { k0_rms, k0_max, porosity_rms, porosity_max, settlement_rms, settlement_max, band_angle_deg }
     }
 
     /// Errors of `run` against `reference` on `grid`.
@@ -792,7 +800,7 @@ pub fn seed_scatter(seed_errors: &[ErrorSet]) -> ErrorSet {
     for (k, o) in out.iter_mut().enumerate() {
         let v: Vec<f64> = seed_errors.iter().map(|e| e.fields()[k]).filter(|x| x.is_finite()).collect();
         if !v.is_empty() {
-            *o = v.iter().sum::<f64>() / v.len() as f64;
+            *o = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
         }
     }
     ErrorSet::from_fields(out)
@@ -855,7 +863,7 @@ pub fn cheapest(rows: &[ConvergeRow]) -> Option<usize> {
     rows.iter()
         .enumerate()
         .filter(|(_, r)| r.setting.factor != Factor::Seed && r.below_scatter == Some(true) && r.run.wall_time_s.is_finite())
-        .max_by(|a, b| a.1.run.wall_time_s.total_cmp(&b.1.run.wall_time_s))
+        .min_by(|a, b| a.1.run.wall_time_s.total_cmp(&b.1.run.wall_time_s))
         .map(|(i, _)| i)
 }
 
@@ -906,7 +914,11 @@ fn csv_num(v: f64) -> String {
 }
 
 /// The columns of `converge.csv`, the required ones first.
-pub const CSV_HEADER: &str = "setting,wall_time_s,particle_steps,err_k0_rms,err_k0_max,err_porosity_rms,err_settlement_rms,err_band_angle_deg,err_porosity_max,err_settlement_max,below_scatter,factor,alpha,tolerance,inertial_limit,time_step,seed,mass_loss_final,band_angle_deg,wall_time_total_s,particle_steps_total,capped_stages,reused";
+pub const CSV_HEADER: &str = concat!(
+    "setting,wall_time_s,particle_steps,err_k0_rms,err_k0_max,err_porosity_rms,err_settlement_rms,err_band_angle_deg,",
+    "err_porosity_max,err_settlement_max,below_scatter,factor,alpha,tolerance,inertial_limit,time_step,seed,",
+    "mass_loss_final,band_angle_deg,wall_time_total_s,particle_steps_total,capped_stages,reused"
+);
 
 /// `converge.csv`: one row per setting, then `seed_scatter`; undefined values are `nan`.
 pub fn csv_text(r: &ConvergeReport) -> String {
@@ -984,7 +996,7 @@ impl LogAxis {
 
     /// Whether a value lies on the axis.
     pub fn contains(&self, v: f64) -> bool {
-        v.is_finite() && v > 0.0 && v.log10() >= self.lo - 1e-9 && v.log10() <= self.hi + 1e-9
+        v.is_finite() && v > 0.0 && (self.lo - 1e-9..=self.hi + 1e-9).contains(&v.log10())
     }
 }
 
@@ -996,20 +1008,21 @@ fn xml_escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
+/// A titled SVG element: the title (a tooltip in browsers) on a group around it, which every
+/// renderer accepts.
+fn titled(element: &str, title: &str) -> String {
+    format!("<g><title>{}</title>{element}</g>\n", xml_escape(title))
+}
+
 fn marker(k: usize, x: f64, y: f64, hollow: bool, colour: &str, title: &str) -> String {
-    let fill = if hollow { "white".to_owned() } else { colour.to_owned() };
+    let fill = if hollow { "white" } else { colour };
     let style = format!("fill=\"{fill}\" stroke=\"{colour}\" stroke-width=\"1.5\"");
     let shape = match k {
-        0 => format!("<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"4.5\" {style}>"),
-        1 => format!("<rect x=\"{:.1}\" y=\"{:.1}\" width=\"8\" height=\"8\" {style}>", x - 4.0, y - 4.0),
-        _ => format!("<polygon points=\"{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" {style}>", x, y - 5.0, x - 4.5, y + 4.0, x + 4.5, y + 4.0),
+        0 => format!("<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"4.5\" {style}/>"),
+        1 => format!("<rect x=\"{:.1}\" y=\"{:.1}\" width=\"8\" height=\"8\" {style}/>", x - 4.0, y - 4.0),
+        _ => format!("<polygon points=\"{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" {style}/>", x, y - 5.0, x - 4.5, y + 4.0, x + 4.5, y + 4.0),
     };
-    let close = match k {
-        0 => "</circle>",
-        1 => "</rect>",
-        _ => "</polygon>",
-    };
-    format!("{shape}<title>{}</title>{close}\n", xml_escape(title))
+    titled(&shape, title)
 }
 
 /// The plot frame of the SVG in pixels: left, right, top, bottom.
@@ -1074,9 +1087,10 @@ fn svg_data(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis, r: &ConvergeRepo
         let sc = series_value(&r.scatter, k);
         if ya.contains(sc) {
             let y = ya.px(sc);
-            s.push_str(&format!(
-                "<line x1=\"{left}\" y1=\"{y:.1}\" x2=\"{right}\" y2=\"{y:.1}\" stroke=\"{colour}\" stroke-width=\"1.5\" stroke-dasharray=\"6 4\"><title>seed scatter of {name}: {sc:.3e}</title></line>\n"
-            ));
+            let line = format!(
+                "<line x1=\"{left}\" y1=\"{y:.1}\" x2=\"{right}\" y2=\"{y:.1}\" stroke=\"{colour}\" stroke-width=\"1.5\" stroke-dasharray=\"6 4\"/>"
+            );
+            s.push_str(&titled(&line, &format!("seed scatter of {name}: {sc:.3e}")));
         }
     }
     let mut drawn = 0;
@@ -1159,7 +1173,10 @@ pub fn svg_text(r: &ConvergeReport) -> String {
 }
 
 fn table(r: &ConvergeReport) -> (Vec<&'static str>, Vec<Vec<String>>) {
-    let header = vec!["setting", "wall_s", "particle_steps", "k0_rms", "k0_max", "por_rms", "por_max", "settl_rms", "settl_max", "band_deg", "below_scatter"];
+    let header = vec![
+        "setting", "wall_s", "particle_steps", "k0_rms", "k0_max", "por_rms", "por_max", "settl_rms", "settl_max", "band_deg",
+        "below_scatter",
+    ];
     let e = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "-".into() };
     let errs = |x: &ErrorSet| [x.k0_rms, x.k0_max, x.porosity_rms, x.porosity_max, x.settlement_rms, x.settlement_max].map(e);
     let band = |v: f64| if v.is_finite() { format!("{v:.1}") } else { "-".into() };
@@ -1167,7 +1184,8 @@ fn table(r: &ConvergeReport) -> (Vec<&'static str>, Vec<Vec<String>>) {
         .rows
         .iter()
         .map(|row| {
-            let mut c = vec![row.setting.name.clone(), format!("{:.1}", row.run.wall_time_s), format!("{:.3e}", row.run.particle_steps as f64)];
+            let run = &row.run;
+            let mut c = vec![row.setting.name.clone(), format!("{:.1}", run.wall_time_s), format!("{:.3e}", run.particle_steps as f64)];
             c.extend(errs(&row.err));
             c.push(band(row.err.band_angle_deg));
             c.push(match row.below_scatter {
@@ -1189,7 +1207,9 @@ fn table(r: &ConvergeReport) -> (Vec<&'static str>, Vec<Vec<String>>) {
 fn cheapest_line(r: &ConvergeReport) -> String {
     match r.cheapest_row() {
         Some(row) => format!("cheapest below seed scatter: {} ({:.1} s)", row.setting.name, row.run.wall_time_s),
-        None if r.rows.iter().all(|row| row.below_scatter.is_none()) => "cheapest below seed scatter: none (no seed scatter to judge against)".into(),
+        None if r.rows.iter().all(|row| row.below_scatter.is_none()) => {
+            "cheapest below seed scatter: none (no seed scatter to judge against)".into()
+        }
         None => "cheapest below seed scatter: none".into(),
     }
 }
@@ -1250,9 +1270,15 @@ fn write_rrd(path: &Path, r: &ConvergeReport) -> Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))?;
     // A 2D view draws y downwards; flip it so that larger errors are higher.
     rec.log_static("work_precision", &rerun::Transform3D::from_scale([1.0, -1.0, 1.0]))?;
-    let rows: Vec<&ConvergeRow> =
-        r.rows.iter().filter(|row| row.setting.factor != Factor::Reference && row.run.wall_time_s > 0.0 && row.run.wall_time_s.is_finite()).collect();
-    let (x0, x1) = rows.iter().map(|row| row.run.wall_time_s.log10() as f32).fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let rows: Vec<&ConvergeRow> = r
+        .rows
+        .iter()
+        .filter(|row| row.setting.factor != Factor::Reference && row.run.wall_time_s > 0.0 && row.run.wall_time_s.is_finite())
+        .collect();
+    let (x0, x1) = rows
+        .iter()
+        .map(|row| row.run.wall_time_s.log10() as f32)
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
     for (k, (name, _, colour)) in SERIES.iter().enumerate() {
         let pts: Vec<([f32; 2], String)> = rows
             .iter()
@@ -1367,6 +1393,8 @@ mod tests {
         let (rms, max) = curve_errors(&[1.0, 2.0, 3.0, 5.0], &[1.0, 2.5, 2.0, f64::NAN]);
         assert!(close(rms, ((0.25 + 1.0) / 3.0f64).sqrt()), "{rms}");
         assert_eq!(max, 1.0);
+        assert_eq!(curve_errors(&[0.1 + 3e-17, 0.3], &[0.1, 0.1 + 0.2]), (0.0, 0.0), "rounding is not error");
+        assert!(curve_errors(&[0.1 + 1e-8], &[0.1]).0 > 0.0);
         let (rms, max) = curve_errors(&[f64::NAN], &[1.0]);
         assert!(rms.is_nan() && max.is_nan());
         assert!(band_error(55.0, 50.0) == 5.0 && band_error(45.0, 50.0) == 5.0);
@@ -1679,6 +1707,29 @@ awk -v a="$alpha" -v s="$seed" -v t="$tol" -v f="$frac" -v stem="$stem" 'BEGIN {
         p
     }
 
+    /// (entity, component, instance count) of every row of a recording, by Rerun's decoder.
+    fn decoded(path: &Path) -> Vec<(String, String, usize)> {
+        use rerun::external::arrow::array::Array as _;
+        use rerun::external::re_log_encoding::DecoderApp;
+        use rerun::log::{Chunk, LogMsg};
+        let file = std::fs::File::open(path).expect("open the recording");
+        let mut out = Vec::new();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+            if let LogMsg::ArrowMsg(store, arrow) = msg.expect("the recording decodes") {
+                if store.is_blueprint() {
+                    continue;
+                }
+                let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
+                for (ident, column) in chunk.components().iter() {
+                    for i in (0..chunk.num_rows()).filter(|&i| !column.list_array.is_null(i)) {
+                        out.push((chunk.entity_path().to_string(), ident.to_string(), column.list_array.value_length(i) as usize));
+                    }
+                }
+            }
+        }
+        out
+    }
+
     const TINY: &str = r#"
 name = "tiny"
 dim = 2
@@ -1739,6 +1790,17 @@ alpha = 1.5e-5
         for f in ["converge.csv", "work_precision.svg", "converge.rrd", "commands.txt", "reference.cmd", "seed+1.log"] {
             assert!(out.join(f).exists(), "{f} missing");
         }
+        let rows = decoded(&out.join("converge.rrd"));
+        let count = |entity: &str, component: &str| {
+            rows.iter().filter(|(e, c, _)| e == entity && c.contains(component)).map(|r| r.2).collect::<Vec<_>>()
+        };
+        // K0 errors are positive for alpha_x1 and seed+1 only; porosity and settlement are exact.
+        assert_eq!(count("/work_precision/k0", "positions"), [2], "{rows:?}");
+        assert_eq!(count("/work_precision/k0", "labels"), [2], "{rows:?}");
+        assert_eq!(count("/work_precision/porosity", "positions"), [0], "{rows:?}");
+        assert_eq!(count("/work_precision/k0/seed_scatter", "strips"), [1], "{rows:?}");
+        assert!(count("/work_precision/porosity/seed_scatter", "strips").is_empty(), "a zero scatter has no line");
+        assert_eq!(count("/table", "text"), [1], "{rows:?}");
         let csv = std::fs::read_to_string(out.join("converge.csv")).expect("csv");
         assert_eq!(csv.lines().count(), 1 + 5 + 1);
         let commands = std::fs::read_to_string(out.join("commands.txt")).expect("commands");

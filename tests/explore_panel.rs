@@ -24,18 +24,29 @@ fn a_teaching_session_drives_the_simulation_through_the_panel() {
     send(panel.set_beta(2.0));
     send(panel.set_boundary(Boundary::Isotropic));
     send(panel.start());
-    let status = handle.wait_for(WAIT, |s| s.readout.stage >= 3).expect("stages advance");
+    let status = handle
+        .wait_for(WAIT, |s| s.readout.stage >= 3)
+        .expect("stages advance");
     panel.observe(&status);
     {
         let s = state.lock().unwrap();
-        assert_eq!((s.alpha, s.beta, s.boundary), (5e-7, 2.0, Boundary::Isotropic));
+        assert_eq!(
+            (s.alpha, s.beta, s.boundary),
+            (5e-7, 2.0, Boundary::Isotropic)
+        );
     }
 
     // α mid-run takes effect without a restart; HR restarts dissolution.
     let restarts = state.lock().unwrap().restarts;
     send(panel.set_alpha(1e-6));
-    handle.wait_for(WAIT, |_| state.lock().unwrap().alpha == 1e-6).expect("α applied");
-    assert_eq!(state.lock().unwrap().restarts, restarts, "α must not restart");
+    handle
+        .wait_for(WAIT, |_| state.lock().unwrap().alpha == 1e-6)
+        .expect("α applied");
+    assert_eq!(
+        state.lock().unwrap().restarts,
+        restarts,
+        "α must not restart"
+    );
     send(panel.set_hr(0.8));
     handle
         .wait_for(WAIT, |_| state.lock().unwrap().restarts == restarts + 1)
@@ -44,11 +55,15 @@ fn a_teaching_session_drives_the_simulation_through_the_panel() {
     // Pause, then one stage at a time.
     panel.observe(&handle.status());
     send(panel.pause());
-    let paused = handle.wait_for(WAIT, |s| !s.readout.running).expect("paused");
+    let paused = handle
+        .wait_for(WAIT, |s| !s.readout.running)
+        .expect("paused");
     panel.observe(&paused);
     send(panel.step_stage());
     let stepped = handle
-        .wait_for(WAIT, |s| s.readout.stage == paused.readout.stage + 1 && !s.readout.running)
+        .wait_for(WAIT, |s| {
+            s.readout.stage == paused.readout.stage + 1 && !s.readout.running
+        })
         .expect("exactly one more stage");
     panel.observe(&stepped);
     assert!(!panel.readout.running);
@@ -56,9 +71,18 @@ fn a_teaching_session_drives_the_simulation_through_the_panel() {
     // A scene change re-reads the controls into the panel.
     send(panel.set_preset("fake-large"));
     let status = handle
-        .wait_for(WAIT, |s| s.controls.preset == "fake-large" && s.readout.message.is_some())
+        .wait_for(WAIT, |s| {
+            s.controls.preset == "fake-large" && s.readout.message.is_some()
+        })
         .expect("a new packing forms");
     panel.observe(&status);
     assert_eq!(panel.controls.preset, "fake-large");
-    assert!(panel.readout.message.as_deref().unwrap().contains("forming a new packing"));
+    assert!(
+        panel
+            .readout
+            .message
+            .as_deref()
+            .unwrap()
+            .contains("forming a new packing")
+    );
 }

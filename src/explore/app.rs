@@ -72,7 +72,10 @@ pub fn view_file(path: &Path) -> anyhow::Result<()> {
         .to_str()
         .with_context(|| format!("the viewer needs a UTF-8 path, not {}", path.display()))?
         .to_owned();
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("recording");
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("recording");
     let title = format!("psdem – {name}");
     run_window(&title, move |_cc, viewer| {
         viewer.open_url_or_file(&url);
@@ -84,7 +87,10 @@ pub fn view_file(path: &Path) -> anyhow::Result<()> {
 /// a simulation thread. Returns the window's error rather than discarding it.
 fn run_window(
     title: &str,
-    setup: impl FnOnce(&eframe::CreationContext<'_>, &mut re_viewer::App) -> anyhow::Result<Option<SimHandle>>
+    setup: impl FnOnce(
+        &eframe::CreationContext<'_>,
+        &mut re_viewer::App,
+    ) -> anyhow::Result<Option<SimHandle>>
     + 'static,
 ) -> anyhow::Result<()> {
     // `run_window` is only reached from the binary's main thread (see `run_explorer`).
@@ -202,7 +208,12 @@ struct FrameStats {
 impl Default for FrameStats {
     fn default() -> Self {
         let now = Instant::now();
-        Self { frames: VecDeque::new(), cpu: 0.0, started: now, last_log: now }
+        Self {
+            frames: VecDeque::new(),
+            cpu: 0.0,
+            started: now,
+            last_log: now,
+        }
     }
 }
 
@@ -210,7 +221,11 @@ impl FrameStats {
     fn tick(&mut self, cpu_usage: Option<f32>) {
         let now = Instant::now();
         self.frames.push_back(now);
-        while self.frames.front().is_some_and(|t| now - *t > Duration::from_secs(1)) {
+        while self
+            .frames
+            .front()
+            .is_some_and(|t| now - *t > Duration::from_secs(1))
+        {
             self.frames.pop_front();
         }
         if let Some(cpu) = cpu_usage {

@@ -30,7 +30,9 @@ pub struct RecordingTap {
 
 impl RecordingTap {
     fn lock(&self) -> MutexGuard<'_, Vec<LogMsg>> {
-        self.msgs.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.msgs
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Messages recorded so far.
@@ -113,7 +115,10 @@ pub fn live_stream(
         .buffered()
         .context("could not create the recording stream")?;
     // Swapping in the sink forwards the buffered store info to it.
-    rec.set_sink(Box::new(ViewerSink { tx, tap: tap.clone() }));
+    rec.set_sink(Box::new(ViewerSink {
+        tx,
+        tap: tap.clone(),
+    }));
     Ok((rec, rx, tap))
 }
 
@@ -126,7 +131,8 @@ mod tests {
         let (rec, rx, tap) = live_stream("psdem_channel_test").unwrap();
         for i in 0..5 {
             rec.set_time_sequence("stage", i);
-            rec.log("plots/x", &rerun::Scalars::single(i as f64)).unwrap();
+            rec.log("plots/x", &rerun::Scalars::single(i as f64))
+                .unwrap();
         }
         // Nobody drains `rx`; a flush must still return promptly.
         let start = std::time::Instant::now();

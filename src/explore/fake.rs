@@ -83,7 +83,11 @@ impl FakeSimulation {
             fail_at_stage: None,
             radii: vec![1.0; grains],
         }));
-        let sim = Self { state: Arc::clone(&state), rec: None, steps_per_s: 0.0 };
+        let sim = Self {
+            state: Arc::clone(&state),
+            rec: None,
+            steps_per_s: 0.0,
+        };
         (sim, state)
     }
 
@@ -94,7 +98,9 @@ impl FakeSimulation {
     }
 
     fn state(&self) -> std::sync::MutexGuard<'_, FakeState> {
-        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     fn log_stage(&self, s: &FakeState) -> anyhow::Result<()> {
@@ -118,9 +124,14 @@ impl FakeSimulation {
         rec.set_time_sequence("stage", s.stage as i64);
         rec.log(
             "world/grains",
-            &rerun::Points2D::new(positions).with_radii(radii).with_colors(colors),
+            &rerun::Points2D::new(positions)
+                .with_radii(radii)
+                .with_colors(colors),
         )?;
-        rec.log("plots/mass_loss", &rerun::Scalars::single(mass_loss(&s.radii)))?;
+        rec.log(
+            "plots/mass_loss",
+            &rerun::Scalars::single(mass_loss(&s.radii)),
+        )?;
         rec.log("plots/k0", &rerun::Scalars::single(k0(s)))?;
         Ok(())
     }
@@ -242,7 +253,12 @@ impl LiveSimulation for FakeSimulation {
         let m = mass_loss(&s.radii);
         Readout {
             stage: s.stage,
-            phase: if s.forming.is_some() { "form" } else { "dissolve" }.to_owned(),
+            phase: if s.forming.is_some() {
+                "form"
+            } else {
+                "dissolve"
+            }
+            .to_owned(),
             mass_loss: m,
             k0: k0(&s),
             porosity: 0.167 - 0.01 * m,

@@ -76,9 +76,9 @@ pub struct Readout {
     pub phase: String,
     /// Mass loss ΔM/M0 (a fraction).
     pub mass_loss: f64,
-    /// Stress ratio K0 = σh/σv.
+    /// Stress ratio K0 = σh/σv; NaN until measured (the panel shows a dash).
     pub k0: f64,
-    /// Global porosity.
+    /// Global porosity; NaN until measured.
     pub porosity: f64,
     /// Simulation speed: grains × time steps per wall-clock second.
     pub particle_steps_per_s: f64,
@@ -410,227 +410,7 @@ pub mod tooltip {
 }
 
 #[cfg(feature = "viewer")]
-mod draw {
-    //! The egui drawing of the panel; every action goes through a [`PanelState`] method.
-
-    use rerun::external::egui;
-
-    use super::{
-        BETA_RANGE, BOUNDARIES, Command, PanelState, boundary_label, boundary_tooltip, tooltip,
-    };
-
-    impl PanelState {
-        /// Draws the panel and returns the commands the user issued this frame.
-        #[must_use]
-        pub fn ui(&mut self, ui: &mut egui::Ui) -> Vec<Command> {
-            let mut cmds = Vec::new();
-            egui::ScrollArea::vertical().show(ui, |ui| {
-                ui.add_space(4.0);
-                ui.heading("psdem explorer");
-                ui.label("Pressure-solution grain dissolution, live.");
-                ui.separator();
-                self.scene_ui(ui, &mut cmds);
-                ui.separator();
-                self.law_ui(ui, &mut cmds);
-                ui.separator();
-                self.run_ui(ui, &mut cmds);
-                ui.separator();
-                self.readout_ui(ui);
-                ui.separator();
-                self.save_ui(ui, &mut cmds);
-                if let Some(notice) = &self.notice {
-                    ui.separator();
-                    ui.label(notice);
-                }
-                if self.ui_fps > 0.0 {
-                    ui.separator();
-                    ui.weak(format!("viewer: {:.0} frames/s", self.ui_fps));
-                }
-            });
-            cmds
-        }
-
-        fn scene_ui(&mut self, ui: &mut egui::Ui, cmds: &mut Vec<Command>) {
-            ui.strong("Scene");
-            let mut picked = None;
-            egui::ComboBox::from_id_salt("psdem_preset")
-                .selected_text(self.controls.preset.as_str())
-                .width(ui.available_width() - 8.0)
-                .show_ui(ui, |ui| {
-                    for name in &self.controls.presets {
-                        if ui
-                            .selectable_label(*name == self.controls.preset, name.as_str())
-                            .clicked()
-                        {
-                            picked = Some(name.clone());
-                        }
-                    }
-                })
-                .response
-                .on_hover_text(tooltip::PRESET);
-            if let Some(name) = picked {
-                cmds.extend(self.set_preset(&name));
-            }
-
-            if self.controls.grains.is_some() {
-                let range = self.controls.grains_range.clone();
-                let response = ui
-                    .add(
-                        egui::Slider::new(&mut self.grains_edit, range)
-                            .logarithmic(true)
-                            .text("grains"),
-                    )
-                    .on_hover_text(tooltip::GRAINS);
-                if committed(&response) {
-                    cmds.extend(self.set_grains(self.grains_edit));
-                }
-            }
-
-            ui.label("Boundary").on_hover_text(tooltip::BOUNDARY);
-            for boundary in BOUNDARIES {
-                let selected = self.controls.boundary == boundary;
-                if ui
-                    .radio(selected, boundary_label(boundary))
-                    .on_hover_text(boundary_tooltip(boundary))
-                    .clicked()
-                {
-                    cmds.extend(self.set_boundary(boundary));
-                }
-            }
-        }
-
-        fn law_ui(&mut self, ui: &mut egui::Ui, cmds: &mut Vec<Command>) {
-            ui.strong("Dissolution law  dR/dt = α·(ΣF_N)^β");
-            let mut alpha = self.controls.alpha;
-            let range = self.controls.alpha_range.clone();
-            if ui
-                .add(
-                    egui::Slider::new(&mut alpha, range)
-                        .logarithmic(true)
-                        .custom_formatter(|v, _| format!("{v:.2e}"))
-                        .text("α"),
-                )
-                .on_hover_text(tooltip::ALPHA)
-                .changed()
-            {
-                cmds.extend(self.set_alpha(alpha));
-            }
-
-            let mut beta = self.controls.beta;
-            if ui
-                .add(egui::Slider::new(&mut beta, BETA_RANGE).fixed_decimals(2).text("β"))
-                .on_hover_text(tooltip::BETA)
-                .changed()
-            {
-                cmds.extend(self.set_beta(beta));
-            }
-
-            let response = ui
-                .add(
-                    egui::Slider::new(&mut self.hr_edit_pct, 0.0..=100.0)
-                        .fixed_decimals(0)
-                        .suffix(" %")
-                        .text("HR"),
-                )
-                .on_hover_text(tooltip::HR);
-            if committed(&response) {
-                cmds.extend(self.set_hr(self.hr_edit_pct / 100.0));
-            }
-        }
-
-        fn run_ui(&mut self, ui: &mut egui::Ui, cmds: &mut Vec<Command>) {
-            ui.horizontal_wrapped(|ui| {
-                if self.readout.running {
-                    if ui.button("⏸ Pause").on_hover_text(tooltip::PAUSE).clicked() {
-                        cmds.extend(self.pause());
-                    }
-                } else if ui
-                    .add_enabled(!self.readout.done, egui::Button::new("▶ Start"))
-                    .on_hover_text(tooltip::START)
-                    .clicked()
-                {
-                    cmds.extend(self.start());
-                }
-                if ui
-                    .add_enabled(!self.readout.done, egui::Button::new("⏭ Step one stage"))
-                    .on_hover_text(tooltip::STEP)
-                    .clicked()
-                {
-                    cmds.extend(self.step_stage());
-                }
-                if ui.button("⟲ Reset").on_hover_text(tooltip::RESET).clicked() {
-                    cmds.extend(self.reset());
-                }
-            });
-        }
-
-        fn readout_ui(&self, ui: &mut egui::Ui) {
-            let r = &self.readout;
-            egui::Grid::new("psdem_readout").num_columns(2).striped(true).show(ui, |ui| {
-                row(ui, "stage", &r.stage.to_string(), tooltip::STAGE);
-                row(ui, "phase", &r.phase, "");
-                row(ui, "ΔM/M0", &format!("{:.2} %", 100.0 * r.mass_loss), tooltip::MASS_LOSS);
-                row(ui, "K0", &format!("{:.3}", r.k0), tooltip::K0);
-                row(ui, "porosity", &format!("{:.4}", r.porosity), tooltip::POROSITY);
-                row(
-                    ui,
-                    "particle-steps/s",
-                    &format!("{:.3e}", r.particle_steps_per_s),
-                    tooltip::SPEED,
-                );
-            });
-            if let Some(message) = &r.message {
-                ui.horizontal_wrapped(|ui| {
-                    if r.running {
-                        ui.spinner();
-                    }
-                    ui.label(message);
-                });
-            }
-            if r.done {
-                ui.label("Target mass loss reached. Reset to run again.");
-            }
-        }
-
-        fn save_ui(&mut self, ui: &mut egui::Ui, cmds: &mut Vec<Command>) {
-            if ui.button("💾 Save recording…").on_hover_text(tooltip::SAVE).clicked() {
-                self.save_open = !self.save_open;
-            }
-            if self.save_open {
-                let edit = ui.add(
-                    egui::TextEdit::singleline(&mut self.save_path)
-                        .hint_text("recordings/run.rrd"),
-                );
-                let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
-                ui.horizontal(|ui| {
-                    if ui.button("Save").clicked() || enter {
-                        if let Some(cmd) = self.save_recording(&self.save_path) {
-                            cmds.push(cmd);
-                            self.save_open = false;
-                        }
-                    }
-                    if ui.button("Cancel").clicked() {
-                        self.save_open = false;
-                    }
-                });
-            }
-        }
-    }
-
-    /// A slider change to act on: the drag ended, or a click/keyboard edit without a drag.
-    fn committed(response: &egui::Response) -> bool {
-        response.drag_stopped() || (response.changed() && !response.dragged())
-    }
-
-    fn row(ui: &mut egui::Ui, name: &str, value: &str, tip: &str) {
-        let label = ui.label(name);
-        if !tip.is_empty() {
-            label.on_hover_text(tip);
-        }
-        ui.monospace(value);
-        ui.end_row();
-    }
-}
+mod draw;
 
 #[cfg(test)]
 mod tests {
@@ -654,7 +434,11 @@ mod tests {
         assert_eq!(p.set_hr(-1.0), Some(Command::SetHr(0.0)));
         assert_eq!(p.set_alpha(0.0), None, "α must be positive");
         assert_eq!(p.set_alpha(f64::NAN), None);
-        assert_eq!(p.set_alpha(1.0), Some(Command::SetAlpha(1e-3)), "clamped to the range");
+        assert_eq!(
+            p.set_alpha(1.0),
+            Some(Command::SetAlpha(1e-3)),
+            "clamped to the range"
+        );
         assert_eq!(p.set_grains(1), Some(Command::SetGrains(50)));
     }
 
@@ -663,7 +447,10 @@ mod tests {
         let mut p = panel();
         assert_eq!(p.set_preset("demo"), None);
         assert_eq!(p.set_preset("nope"), None);
-        assert_eq!(p.set_preset("paper-2d"), Some(Command::SetPreset("paper-2d".into())));
+        assert_eq!(
+            p.set_preset("paper-2d"),
+            Some(Command::SetPreset("paper-2d".into()))
+        );
         assert_eq!(p.set_boundary(Boundary::ZeroLateralStrain), None);
         assert_eq!(
             p.set_boundary(Boundary::Isotropic),
@@ -685,7 +472,10 @@ mod tests {
         p.readout.running = true;
         assert_eq!(p.start(), None);
         assert_eq!(p.pause(), Some(Command::Pause));
-        p.readout = Readout { done: true, ..Readout::default() };
+        p.readout = Readout {
+            done: true,
+            ..Readout::default()
+        };
         assert_eq!(p.start(), None);
         assert_eq!(p.step_stage(), None);
         assert_eq!(p.reset(), Some(Command::Reset));

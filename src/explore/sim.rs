@@ -201,7 +201,13 @@ pub fn sim_thread(
         .spawn({
             let status = Arc::clone(&status);
             move || {
-                let mut worker = Worker { sim, rx, status, options, halted: false };
+                let mut worker = Worker {
+                    sim,
+                    rx,
+                    status,
+                    options,
+                    halted: false,
+                };
                 // The simulation's parallel loops run in `pool`, not the global pool.
                 pool.install(|| worker.run());
                 lock(&worker.status).alive = false;
@@ -211,7 +217,11 @@ pub fn sim_thread(
             }
         })
         .context("could not start the simulation thread")?;
-    Ok(SimHandle { tx, status, thread: Some(thread) })
+    Ok(SimHandle {
+        tx,
+        status,
+        thread: Some(thread),
+    })
 }
 
 struct Worker {
@@ -335,7 +345,9 @@ impl Worker {
 
 /// Locks the status even if a panic poisoned it (the status is plain data).
 fn lock(status: &Mutex<SimStatus>) -> MutexGuard<'_, SimStatus> {
-    status.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    status
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Merges adjacent commands where the later one makes the earlier one redundant.
@@ -406,8 +418,14 @@ mod tests {
     #[test]
     fn budget_tracks_the_slice() {
         let slice = Duration::from_millis(20);
-        assert_eq!(adapt_budget(100, Duration::from_millis(10), slice, 1000), 200);
-        assert_eq!(adapt_budget(100, Duration::from_millis(80), slice, 1000), 50);
+        assert_eq!(
+            adapt_budget(100, Duration::from_millis(10), slice, 1000),
+            200
+        );
+        assert_eq!(
+            adapt_budget(100, Duration::from_millis(80), slice, 1000),
+            50
+        );
         assert_eq!(adapt_budget(600, Duration::ZERO, slice, 1000), 1000);
         assert_eq!(adapt_budget(1, Duration::from_secs(1), slice, 1000), 1);
     }
@@ -468,11 +486,19 @@ mod tests {
         let (sim, _state) = FakeSimulation::new(200);
         let handle = sim_thread(Box::new(sim), SimThreadOptions::default()).unwrap();
         handle.send(Command::Start);
-        handle.wait_for(WAIT, |s| s.readout.stage >= 1).expect("running");
+        handle
+            .wait_for(WAIT, |s| s.readout.stage >= 1)
+            .expect("running");
         let sent = Instant::now();
         handle.send(Command::Pause);
-        let paused = handle.wait_for(WAIT, |s| !s.readout.running).expect("paused");
-        assert!(sent.elapsed() < Duration::from_millis(500), "Pause took {:?}", sent.elapsed());
+        let paused = handle
+            .wait_for(WAIT, |s| !s.readout.running)
+            .expect("paused");
+        assert!(
+            sent.elapsed() < Duration::from_millis(500),
+            "Pause took {:?}",
+            sent.elapsed()
+        );
         std::thread::sleep(Duration::from_millis(50));
         assert_eq!(handle.status().readout.stage, paused.readout.stage);
 
@@ -491,11 +517,16 @@ mod tests {
         handle.send(Command::Start);
         handle
             .wait_for(WAIT, |s| {
-                s.readout.message.as_deref().is_some_and(|m| m.contains("forming a new packing"))
+                s.readout
+                    .message
+                    .as_deref()
+                    .is_some_and(|m| m.contains("forming a new packing"))
             })
             .expect("progress message while forming");
         handle
-            .wait_for(WAIT, |s| s.readout.message.is_none() && s.readout.stage >= 1)
+            .wait_for(WAIT, |s| {
+                s.readout.message.is_none() && s.readout.stage >= 1
+            })
             .expect("dissolution resumes once the packing is formed");
         assert_eq!(state.lock().unwrap().grains, 300);
     }
@@ -524,7 +555,9 @@ mod tests {
             .expect("save notice");
         handle.send(Command::SaveRecording("bad.rrd".into()));
         handle
-            .wait_for(WAIT, |s| s.notice.as_deref().is_some_and(|n| n.contains("disk full")))
+            .wait_for(WAIT, |s| {
+                s.notice.as_deref().is_some_and(|n| n.contains("disk full"))
+            })
             .expect("error notice");
         assert_eq!(saved.lock().unwrap().len(), 2);
     }
@@ -536,10 +569,16 @@ mod tests {
         let handle = sim_thread(Box::new(sim), SimThreadOptions::default()).unwrap();
         handle.send(Command::Start);
         let status = handle
-            .wait_for(WAIT, |s| s.notice.as_deref().is_some_and(|n| n.contains("stopped")))
+            .wait_for(WAIT, |s| {
+                s.notice.as_deref().is_some_and(|n| n.contains("stopped"))
+            })
             .expect("the error is reported");
         std::thread::sleep(Duration::from_millis(50));
-        assert_eq!(handle.status().advances, status.advances, "no stepping while halted");
+        assert_eq!(
+            handle.status().advances,
+            status.advances,
+            "no stepping while halted"
+        );
     }
 
     #[test]

@@ -149,14 +149,17 @@ pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>
     // Approaching (vn < 0) the dashpot adds to the repulsion.
     let fn_ = f_el - cn * vn;
 
-    // Rotate the spring into the current tangent plane, keeping its magnitude.
-    let old2 = p.ft_old.length_squared();
+    // Rotate the spring into the current tangent plane, keeping its magnitude. The projection
+    // shortens it by O(θ²) for a frame that turned by θ; the magnitude is restored only when that
+    // is measurable (a relative 1e-12), which spares a square root in quasi-static contacts.
     let mut spring = p.ft_old;
-    if old2 > 0.0 {
-        spring -= p.n * p.ft_old.dot(p.n);
-        let new2 = spring.length_squared();
-        if new2 > 0.0 && new2 != old2 {
-            spring = spring * (old2 / new2).sqrt();
+    let along = p.ft_old.dot(p.n);
+    if along != 0.0 {
+        let old2 = p.ft_old.length_squared();
+        spring -= p.n * along;
+        let new2 = old2 - along * along;
+        if new2 > 0.0 && along * along > 1e-12 * old2 {
+            spring = spring * (old2 / spring.length_squared()).sqrt();
         }
     }
     spring += vt * (kt * c.dt);

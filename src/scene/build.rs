@@ -90,7 +90,8 @@ pub fn build_world<D: Dim>(scene: &Scene, csv_override: Option<&[[f64; 4]]>) -> 
     }
     let gravity = D::unit(D::VERTICAL) * (-f.domain.gravity);
     let mut world = World::<D>::new(walls, f.material, gravity);
-    let inits = scene.grain_inits(csv_override)?;
+    let mut inits = scene.grain_inits(csv_override)?;
+    sort_spatially(&mut inits, D::DIM);
     for g in &inits {
         let pos = D::from_xyz(g.pos);
         world.grains.push(pos, g.r, f.material.density, g.blocked);
@@ -109,6 +110,22 @@ pub fn build_world<D: Dim>(scene: &Scene, csv_override: Option<&[[f64; 4]]>) -> 
     world.update_time_step(f.time.dt, f.time.fraction.unwrap_or_else(|| default_fraction(&f.material.law)));
     world.refresh_forces();
     Ok(world)
+}
+
+/// Order grains by cell rows (vertical, then depth, then x; cells of one largest diameter), so
+/// that neighbours in space are near in memory: the force loop then reads cached data. The order
+/// is a pure function of the grains, so it is the same on every machine and thread count.
+fn sort_spatially(inits: &mut [GrainInit], dim: usize) {
+    let h = 2.0 * inits.iter().map(|g| g.r_final).fold(0.0, f64::max);
+    if h <= 0.0 || !h.is_finite() {
+        return;
+    }
+    let key = |g: &GrainInit| {
+        let c = |a: usize| (g.pos[a] / h).floor() as i64;
+        let v = dim - 1;
+        (c(v), if dim == 3 { c(1) } else { 0 }, g.pos[0].to_bits())
+    };
+    inits.sort_by_key(key);
 }
 
 /// A spin from `[wz, _, _]` in 2D or `[wx, wy, wz]` in 3D.

@@ -77,6 +77,10 @@ impl<D: Dim> World<D> {
 
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
     fn kick_drift(&mut self) -> f64 {
+        if self.material.damping.local > 0.0 { self.kick_drift_impl::<true>() } else { self.kick_drift_impl::<false>() }
+    }
+
+    fn kick_drift_impl<const DAMP: bool>(&mut self) -> f64 {
         let (h, dt) = (0.5 * self.dt, self.dt);
         let c = self.material.damping.local;
         let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
@@ -84,14 +88,21 @@ impl<D: Dim> World<D> {
         let moved = if g.len() == self.build_pos.len() {
             let (force, torque, im, ii, radius) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia, &g.radius);
             let (bp, br) = (&self.build_pos, &self.build_radius);
-            let one = |k: usize, x: &mut D::Vector, v: &mut D::Vector, w: &mut D::Angular| -> f64 {
+            // Returns (squared displacement, growth) since the build.
+            let one = |k: usize, x: &mut D::Vector, v: &mut D::Vector, w: &mut D::Angular| -> (f64, f64) {
                 let (f, t) = (force[k], torque[k]);
-                *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
-                *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+                if DAMP {
+                    *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
+                    *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+                } else {
+                    *v += f * (im[k] * h);
+                    *w += t * (ii[k] * h);
+                }
                 *x += *v * dt;
-                (*x - bp[k]).length() + (radius[k] - br[k]).max(0.0)
+                ((*x - bp[k]).length_squared(), radius[k] - br[k])
             };
-            if parallel {
+            let max2 = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1.max(b.1));
+            let (d2, grow) = if parallel {
                 g.pos
                     .par_iter_mut()
                     .zip(g.vel.par_iter_mut())
@@ -99,7 +110,7 @@ impl<D: Dim> World<D> {
                     .enumerate()
                     .with_min_len(MIN_LEN)
                     .map(|(k, ((x, v), w))| one(k, x, v, w))
-                    .reduce(|| 0.0, f64::max)
+                    .reduce(|| (0.0, 0.0), max2)
             } else {
                 g.pos
                     .iter_mut()
@@ -107,8 +118,10 @@ impl<D: Dim> World<D> {
                     .zip(g.omega.iter_mut())
                     .enumerate()
                     .map(|(k, ((x, v), w))| one(k, x, v, w))
-                    .fold(0.0, f64::max)
-            }
+                    .fold((0.0, 0.0), max2)
+            };
+            // max_k(|dx_k| + growth_k) ≤ max|dx| + max growth: a safe bound.
+            d2.sqrt() + grow.max(0.0)
         } else {
             f64::INFINITY
         };
@@ -155,39 +168,68 @@ impl<D: Dim> World<D> {
         self.build_wall_pos = self.walls.iter().map(|w| w.position).collect();
         self.dirty = false;
         self.rebuilds += 1;
+        self.check_pair_indices();
     }
 
     /// The contact of pair `(i, j)`, or `None` when the two grains do not touch.
+    ///
+    /// # Safety
+    /// `i` and `j` must be below `g.len()` (every grain array has that length). The neighbour
+    /// list only holds such pairs: it is built from `0..len` and remapped on removals, and
+    /// [`Self::check_pair_indices`] asserts it after every build.
     #[inline(always)]
-    fn pair_contact<const HERTZ: bool>(
+    unsafe fn pair_contact<const HERTZ: bool>(
         c: &LawConsts,
         g: &super::Grains<D>,
         i: usize,
         j: usize,
         ft_old: D::Vector,
     ) -> Option<crate::physics::PairOutput<D>> {
-        let dx = g.pos[j] - g.pos[i];
+        debug_assert!(i < g.len() && j < g.len());
+        // SAFETY: the caller guarantees i, j < g.len() for all the grain arrays read here.
+        let (xi, xj, ri, rj) = unsafe {
+            (*g.pos.get_unchecked(i), *g.pos.get_unchecked(j), *g.radius.get_unchecked(i), *g.radius.get_unchecked(j))
+        };
+        let dx = xj - xi;
         let d2 = dx.length_squared();
-        let (ri, rj) = (g.radius[i], g.radius[j]);
         let rs = ri + rj;
         if d2 >= rs * rs || d2 == 0.0 {
             return None;
         }
         let d = d2.sqrt();
-        let n = dx / d;
-        let vrel = (g.vel[j] + D::ang_cross(g.omega[j], n * (-rj)))
-            - (g.vel[i] + D::ang_cross(g.omega[i], n * ri));
-        let input = PairInput {
+        let n = dx * (1.0 / d);
+        // SAFETY: as above.
+        let (vi, vj, wi, wj) = unsafe {
+            (*g.vel.get_unchecked(i), *g.vel.get_unchecked(j), *g.omega.get_unchecked(i), *g.omega.get_unchecked(j))
+        };
+        let vrel = (vj + D::ang_cross(wj, n * (-rj))) - (vi + D::ang_cross(wi, n * ri));
+        let mstar = if c.needs_mass {
+            // SAFETY: as above.
+            let (mi, mj) = unsafe { (*g.mass.get_unchecked(i), *g.mass.get_unchecked(j)) };
+            mi * mj / (mi + mj)
+        } else {
+            0.0
+        };
+        let input = PairInput::<D> {
             n,
             delta: rs - d,
             vrel,
             rstar: if HERTZ { ri * rj / rs } else { 0.0 },
-            mstar: if c.needs_mass { g.mass[i] * g.mass[j] / (g.mass[i] + g.mass[j]) } else { 0.0 },
+            mstar,
             ft_old,
             mu: c.mu,
             wall: false,
         };
         Some(pair_force_law::<D, HERTZ>(c, &input))
+    }
+
+    /// The invariant the unchecked accesses rest on: every pair index is a valid grain slot.
+    fn check_pair_indices(&self) {
+        let n = self.grains.len() as u32;
+        assert!(
+            self.pairs.i.iter().chain(&self.pairs.j).all(|&k| k < n) && self.pairs.adj_start.len() == self.grains.len() + 1,
+            "neighbour list refers to grains that do not exist"
+        );
     }
 
     fn pair_forces_serial<const HERTZ: bool>(&mut self, c: &LawConsts) {
@@ -198,15 +240,20 @@ impl<D: Dim> World<D> {
         let pl = &mut self.pairs;
         for p in 0..pl.i.len() {
             let (i, j) = (pl.i[p] as usize, pl.j[p] as usize);
-            match Self::pair_contact::<HERTZ>(c, g, i, j, pl.ft[p]) {
+            // SAFETY: pair indices are valid slots (check_pair_indices after every build).
+            match unsafe { Self::pair_contact::<HERTZ>(c, g, i, j, pl.ft[p]) } {
                 Some(out) => {
-                    g.force[i] += out.force_i;
-                    g.force[j] -= out.force_i;
-                    g.torque[i] += out.cross * g.radius[i];
-                    g.torque[j] += out.cross * g.radius[j];
                     let f = out.fn_.max(0.0);
-                    g.sum_fn[i] += f;
-                    g.sum_fn[j] += f;
+                    // SAFETY: as above; all grain arrays have the same length.
+                    unsafe {
+                        let (ri, rj) = (*g.radius.get_unchecked(i), *g.radius.get_unchecked(j));
+                        *g.force.get_unchecked_mut(i) += out.force_i;
+                        *g.force.get_unchecked_mut(j) -= out.force_i;
+                        *g.torque.get_unchecked_mut(i) += out.cross * ri;
+                        *g.torque.get_unchecked_mut(j) += out.cross * rj;
+                        *g.sum_fn.get_unchecked_mut(i) += f;
+                        *g.sum_fn.get_unchecked_mut(j) += f;
+                    }
                     pl.ft[p] = out.ft_spring;
                     pl.fn_[p] = out.fn_;
                 }
@@ -231,7 +278,8 @@ impl<D: Dim> World<D> {
             .enumerate()
             .with_min_len(MIN_LEN)
             .for_each(|(p, ((ft, fnp), (fp, cp)))| {
-                match Self::pair_contact::<HERTZ>(c, g, pi[p] as usize, pj[p] as usize, *ft) {
+                // SAFETY: pair indices are valid slots (check_pair_indices after every build).
+                match unsafe { Self::pair_contact::<HERTZ>(c, g, pi[p] as usize, pj[p] as usize, *ft) } {
                     Some(out) => {
                         *ft = out.ft_spring;
                         *fnp = out.fn_;
@@ -325,6 +373,10 @@ impl<D: Dim> World<D> {
     }
 
     fn kick(&mut self) {
+        if self.material.damping.local > 0.0 { self.kick_impl::<true>() } else { self.kick_impl::<false>() }
+    }
+
+    fn kick_impl<const DAMP: bool>(&mut self) {
         let h = 0.5 * self.dt;
         let c = self.material.damping.local;
         let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
@@ -332,8 +384,13 @@ impl<D: Dim> World<D> {
         let (force, torque, im, ii) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia);
         let one = |k: usize, v: &mut D::Vector, w: &mut D::Angular| {
             let (f, t) = (force[k], torque[k]);
-            *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
-            *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+            if DAMP {
+                *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
+                *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+            } else {
+                *v += f * (im[k] * h);
+                *w += t * (ii[k] * h);
+            }
         };
         if parallel {
             g.vel
