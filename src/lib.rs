@@ -19,10 +19,12 @@
 //! - [`record`]: Rerun logging and the default blueprint.
 //! - [`runner`]: headless runs (`psdem run`).
 //! - [`bench`]: particle-steps per second (`psdem bench`).
+//! - [`converge`]: error against run time (`psdem converge`).
 //! - [`stress`]: stiff and extreme cases (`psdem stress-test`).
 //! - `explore` (feature `viewer`): the live explorer, the Rerun viewer with a control panel.
 
 pub mod bench;
+pub mod converge;
 pub mod explore;
 pub mod math;
 pub mod measure;

@@ -82,6 +82,26 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Error against run time: the scene at a ladder of accuracy settings against the finest.
+    Converge {
+        /// Scene file or preset name.
+        scene: String,
+        /// Output folder (converge.csv, work_precision.svg, converge.rrd, one run per setting).
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a scene value for every run (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Runs at a time (0 = one per core).
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// A short ladder (reference, α, tolerance, time step, one extra seed).
+        #[arg(long)]
+        quick: bool,
+        /// Reuse finished runs made with the same arguments (e.g. after running commands.txt on a cluster).
+        #[arg(long)]
+        reuse: bool,
+    },
     /// Stiff and extreme cases: each must run stably or stop with a clear error.
     StressTest {
         /// Grains per case (3D cases take half).
@@ -143,6 +163,12 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             );
             println!("stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} walls={w:.3}");
             println!("particle_steps_per_s={:.4e}", r.particle_steps_per_s);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Converge { scene, out, sets, jobs, quick, reuse }) => {
+            let opts = psdem::converge::ConvergeOptions { out, sets, jobs, quick, reuse, ..Default::default() };
+            let r = psdem::converge::converge(&find_scene(&scene), &opts)?;
+            print!("{}", psdem::converge::print_report(&r));
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::StressTest { grains, steps }) => {

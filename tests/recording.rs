@@ -70,7 +70,11 @@ fn fixture<D: Dim>(n: [usize; 3], free_surface: bool) -> Fixture<D> {
         }
         walls.push(top);
     }
-    let ref_pos = grains.pos.iter().map(|&p| p - D::unit(D::VERTICAL) * 1e-5).collect();
+    let ref_pos = grains
+        .pos
+        .iter()
+        .map(|&p| p - D::unit(D::VERTICAL) * 1e-5)
+        .collect();
     let (nx, ny) = (8, 5);
     let mut values: Vec<f64> = (0..nx * ny).map(|k| k as f64 * 0.01).collect();
     values[0] = f64::NAN;
@@ -93,13 +97,25 @@ fn fixture<D: Dim>(n: [usize; 3], free_surface: bool) -> Fixture<D> {
         strain,
         circles: vec![(centre, 3.0 * R), (centre, 5.0 * R)],
         bounds: (D::splat(0.0), hi),
-        hist: Histogram { lo: 0.0, width: 0.25e-3, counts: vec![0, 3, 10, 4], ..Histogram::default() },
+        hist: Histogram {
+            lo: 0.0,
+            width: 0.25e-3,
+            counts: vec![0, 3, 10, 4],
+            ..Histogram::default()
+        },
         rose: (0..12).map(|k| 1.0 + f64::from(k % 3)).collect(),
     }
 }
 
 impl<D: Dim> Fixture<D> {
-    fn stage<'a>(&'a self, stage: u64, with_ref: bool, scalars: &'a [(&'a str, f64)], hists: &'a [(&'a str, &'a Histogram)], polar: &'a [(&'a str, &'a [f64])]) -> StageData<'a, D> {
+    fn stage<'a>(
+        &'a self,
+        stage: u64,
+        with_ref: bool,
+        scalars: &'a [(&'a str, f64)],
+        hists: &'a [(&'a str, &'a Histogram)],
+        polar: &'a [(&'a str, &'a [f64])],
+    ) -> StageData<'a, D> {
         StageData {
             stage,
             sim_time: stage as f64 * 0.5,
@@ -162,7 +178,9 @@ impl Decoded {
     }
 
     fn add(&mut self, chunk: &Chunk) {
-        let stage = chunk.timelines().get(&rerun::TimelineName::from_static_str("stage"));
+        let stage = chunk
+            .timelines()
+            .get(&rerun::TimelineName::from_static_str("stage"));
         for (ident, column) in chunk.components().iter() {
             let list = &column.list_array;
             for i in 0..chunk.num_rows() {
@@ -186,10 +204,18 @@ impl Decoded {
     /// Instance counts of `component` on `entity`, per stage (static data under `None`).
     fn counts(&self, entity: &str, component: &str) -> BTreeMap<Option<i64>, usize> {
         let mut m = BTreeMap::new();
-        for r in self.rows.iter().filter(|r| r.entity == entity && r.component == component) {
+        for r in self
+            .rows
+            .iter()
+            .filter(|r| r.entity == entity && r.component == component)
+        {
             // Static data may be re-logged (the newest wins); temporal data once per stage.
             let again = m.insert(r.stage, r.count).is_some();
-            assert!(!again || r.stage.is_none(), "{entity} {component} logged twice at {:?}", r.stage);
+            assert!(
+                !again || r.stage.is_none(),
+                "{entity} {component} logged twice at {:?}",
+                r.stage
+            );
         }
         m
     }
@@ -199,7 +225,10 @@ impl Decoded {
     }
 
     fn stages(&self, entity: &str, component: &str) -> Vec<i64> {
-        self.counts(entity, component).keys().filter_map(|s| *s).collect()
+        self.counts(entity, component)
+            .keys()
+            .filter_map(|s| *s)
+            .collect()
     }
 }
 
@@ -213,10 +242,18 @@ fn rrd_path(name: &str) -> PathBuf {
     dir.join(format!("recording-{name}-{}.rrd", std::process::id()))
 }
 
-const SCALARS: [&str; 5] = ["k0", "porosity", "mass_loss", "coordination", "particle-steps/s"];
+const SCALARS: [&str; 5] = [
+    "k0",
+    "porosity",
+    "mass_loss",
+    "coordination",
+    "particle-steps/s",
+];
 
 fn record<D: Dim>(path: &Path, fx: &Fixture<D>, config: RecordConfig, stages: u64) -> Recorder {
-    let recorder = Recorder::to_file(path, "psdem_test", "test").unwrap().with_config(config);
+    let recorder = Recorder::to_file(path, "psdem_test", "test")
+        .unwrap()
+        .with_config(config);
     let setup = SetupData {
         plots: &SCALARS,
         histograms: &["radius"],
@@ -229,9 +266,13 @@ fn record<D: Dim>(path: &Path, fx: &Fixture<D>, config: RecordConfig, stages: u6
     let hists = [("radius", &fx.hist)];
     let polar = [("contact_normals", fx.rose.as_slice())];
     for stage in 0..stages {
-        recorder.log_stage(&fx.stage(stage, stage > 0, &scalars, &hists, &polar)).unwrap();
+        recorder
+            .log_stage(&fx.stage(stage, stage > 0, &scalars, &hists, &polar))
+            .unwrap();
         if stage == 0 {
-            recorder.log_event("dissolution begins", EventLevel::Info).unwrap();
+            recorder
+                .log_event("dissolution begins", EventLevel::Info)
+                .unwrap();
         }
     }
     recorder
@@ -246,27 +287,88 @@ fn a_2d_recording_has_every_entity_at_every_stage() {
     let d = Decoded::read(&path);
     let all = [0, 1, 2];
 
-    assert!(d.blueprint_chunks > 0 && d.blueprint_activated, "a default blueprint is sent");
-    assert_eq!(d.counts("/world", "Transform3D:scale"), BTreeMap::from([(None, 1)]), "static y-flip");
-    assert_eq!(d.counts("/legend", "TextDocument:text").get(&None), Some(&1));
+    assert!(
+        d.blueprint_chunks > 0 && d.blueprint_activated,
+        "a default blueprint is sent"
+    );
+    assert_eq!(
+        d.counts("/world", "Transform3D:scale"),
+        BTreeMap::from([(None, 1)]),
+        "static y-flip"
+    );
+    assert_eq!(
+        d.counts("/legend", "TextDocument:text").get(&None),
+        Some(&1)
+    );
 
-    assert_eq!(d.counts("/world/grains", "Points2D:positions"), per_stage(&all, n));
-    assert_eq!(d.counts("/world/grains", "Points2D:radii"), per_stage(&all, n));
-    assert_eq!(d.counts("/world/grains", "Points2D:colors"), per_stage(&all, n));
-    assert_eq!(d.counts("/world/force_chains", "LineStrips2D:strips"), per_stage(&all, fx.chains_above_mean()));
-    assert_eq!(d.counts("/world/force_chains", "LineStrips2D:radii"), per_stage(&all, fx.chains_above_mean()));
-    assert_eq!(d.counts("/world/walls", "LineStrips2D:strips"), per_stage(&all, 4));
-    assert_eq!(d.counts("/world/strain", "Image:buffer"), per_stage(&all, 1));
-    assert_eq!(d.counts("/world/strain", "Transform3D:mat3x3"), per_stage(&all, 1));
-    assert_eq!(d.counts("/world/displacement", "Arrows2D:vectors"), per_stage(&[1, 2], n), "arrows once dissolution began");
-    assert_eq!(d.counts("/world/circles", "Ellipses2D:centers"), per_stage(&all, 2));
+    assert_eq!(
+        d.counts("/world/grains", "Points2D:positions"),
+        per_stage(&all, n)
+    );
+    assert_eq!(
+        d.counts("/world/grains", "Points2D:radii"),
+        per_stage(&all, n)
+    );
+    assert_eq!(
+        d.counts("/world/grains", "Points2D:colors"),
+        per_stage(&all, n)
+    );
+    assert_eq!(
+        d.counts("/world/force_chains", "LineStrips2D:strips"),
+        per_stage(&all, fx.chains_above_mean())
+    );
+    assert_eq!(
+        d.counts("/world/force_chains", "LineStrips2D:radii"),
+        per_stage(&all, fx.chains_above_mean())
+    );
+    assert_eq!(
+        d.counts("/world/walls", "LineStrips2D:strips"),
+        per_stage(&all, 4)
+    );
+    assert_eq!(
+        d.counts("/world/strain", "Image:buffer"),
+        per_stage(&all, 1)
+    );
+    assert_eq!(
+        d.counts("/world/strain", "Transform3D:mat3x3"),
+        per_stage(&all, 1)
+    );
+    assert_eq!(
+        d.counts("/world/displacement", "Arrows2D:vectors"),
+        per_stage(&[1, 2], n),
+        "arrows once dissolution began"
+    );
+    assert_eq!(
+        d.counts("/world/circles", "Ellipses2D:centers"),
+        per_stage(&all, 2)
+    );
 
-    for name in ["k0", "porosity", "mass_loss", "coordination", "particle-steps_per_s", "record_time"] {
-        assert_eq!(d.counts(&format!("/plots/{name}"), "Scalars:scalars"), per_stage(&all, 1), "{name}");
+    for name in [
+        "k0",
+        "porosity",
+        "mass_loss",
+        "coordination",
+        "particle-steps_per_s",
+        "record_time",
+    ] {
+        assert_eq!(
+            d.counts(&format!("/plots/{name}"), "Scalars:scalars"),
+            per_stage(&all, 1),
+            "{name}"
+        );
     }
-    assert_eq!(d.counts("/hist/radius", "BarChart:values"), per_stage(&all, 1));
-    assert_eq!(d.counts("/fabric/contact_normals", "LineStrips2D:strips"), per_stage(&all, 1));
-    assert_eq!(d.counts("/fabric/contact_normals/grid", "LineStrips2D:strips"), BTreeMap::from([(None, 3)]));
+    assert_eq!(
+        d.counts("/hist/radius", "BarChart:values"),
+        per_stage(&all, 1)
+    );
+    assert_eq!(
+        d.counts("/fabric/contact_normals", "LineStrips2D:strips"),
+        per_stage(&all, 1)
+    );
+    assert_eq!(
+        d.counts("/fabric/contact_normals/grid", "LineStrips2D:strips"),
+        BTreeMap::from([(None, 3)])
+    );
     assert_eq!(d.stages("/log", "TextLog:text"), [0]);
     std::fs::remove_file(&path).ok();
 }
@@ -286,17 +388,48 @@ fn a_3d_recording_leaves_out_what_the_scene_turned_off() {
     let d = Decoded::read(&path);
     let all = [0, 1];
 
-    assert_eq!(d.counts("/world", "ViewCoordinates:xyz"), BTreeMap::from([(None, 1)]), "static z-up");
-    assert_eq!(d.counts("/world/grains", "Points3D:positions"), per_stage(&all, n));
-    assert_eq!(d.counts("/world/grains", "Points3D:colors"), per_stage(&all, n));
-    assert_eq!(d.counts("/world/walls", "LineStrips3D:strips"), per_stage(&all, 5), "no top wall (free surface)");
-    assert_eq!(d.counts("/world/displacement", "Arrows3D:vectors"), per_stage(&[1], n));
-    assert_eq!(d.counts("/world/circles", "Ellipsoids3D:centers"), per_stage(&all, 2));
+    assert_eq!(
+        d.counts("/world", "ViewCoordinates:xyz"),
+        BTreeMap::from([(None, 1)]),
+        "static z-up"
+    );
+    assert_eq!(
+        d.counts("/world/grains", "Points3D:positions"),
+        per_stage(&all, n)
+    );
+    assert_eq!(
+        d.counts("/world/grains", "Points3D:colors"),
+        per_stage(&all, n)
+    );
+    assert_eq!(
+        d.counts("/world/walls", "LineStrips3D:strips"),
+        per_stage(&all, 5),
+        "no top wall (free surface)"
+    );
+    assert_eq!(
+        d.counts("/world/displacement", "Arrows3D:vectors"),
+        per_stage(&[1], n)
+    );
+    assert_eq!(
+        d.counts("/world/circles", "Ellipsoids3D:centers"),
+        per_stage(&all, 2)
+    );
     assert_eq!(d.counts("/plots/k0", "Scalars:scalars"), per_stage(&all, 1));
     let entities = d.entities();
-    assert!(!entities.iter().any(|e| e.starts_with("/world/force_chains")), "force chains are off: {entities:?}");
-    assert!(!entities.iter().any(|e| e.starts_with("/world/strain")), "strain is off: {entities:?}");
-    assert!(!d.rows.iter().any(|r| r.component.starts_with("Points2D")), "no 2D grains in a 3D scene");
+    assert!(
+        !entities
+            .iter()
+            .any(|e| e.starts_with("/world/force_chains")),
+        "force chains are off: {entities:?}"
+    );
+    assert!(
+        !entities.iter().any(|e| e.starts_with("/world/strain")),
+        "strain is off: {entities:?}"
+    );
+    assert!(
+        !d.rows.iter().any(|r| r.component.starts_with("Points2D")),
+        "no 2D grains in a 3D scene"
+    );
     std::fs::remove_file(&path).ok();
 }
 
@@ -314,11 +447,25 @@ fn the_3d_strain_slice_and_chain_thresholds() {
     };
     drop(record(&path, &fx, config, 2));
     let d = Decoded::read(&path);
-    assert_eq!(d.counts("/world/force_chains", "LineStrips3D:strips"), per_stage(&[0, 1], fx.contacts.len()));
-    assert_eq!(d.counts("/world/strain", "Image:buffer"), per_stage(&[0, 1], 1));
-    assert_eq!(d.counts("/world/walls", "LineStrips3D:strips"), per_stage(&[0, 1], 6));
+    assert_eq!(
+        d.counts("/world/force_chains", "LineStrips3D:strips"),
+        per_stage(&[0, 1], fx.contacts.len())
+    );
+    assert_eq!(
+        d.counts("/world/strain", "Image:buffer"),
+        per_stage(&[0, 1], 1)
+    );
+    assert_eq!(
+        d.counts("/world/walls", "LineStrips3D:strips"),
+        per_stage(&[0, 1], 6)
+    );
     let entities = d.entities();
-    for off in ["/world/displacement", "/hist/radius", "/fabric/contact_normals", "/world/circles"] {
+    for off in [
+        "/world/displacement",
+        "/hist/radius",
+        "/fabric/contact_normals",
+        "/world/circles",
+    ] {
         assert!(!entities.contains(off), "{off} is off: {entities:?}");
     }
     std::fs::remove_file(&path).ok();
@@ -347,15 +494,29 @@ fn an_interrupted_run_leaves_a_readable_recording() {
 
 #[test]
 fn every_kth_stage_and_the_demo_size_budget() {
-    let config = RecordConfig { every: 5, ..RecordConfig::default() };
-    let r = Recorder::from_stream(rerun::RecordingStreamBuilder::new("psdem_test").buffered().unwrap()).with_config(config);
+    let config = RecordConfig {
+        every: 5,
+        ..RecordConfig::default()
+    };
+    let r = Recorder::from_stream(
+        rerun::RecordingStreamBuilder::new("psdem_test")
+            .buffered()
+            .unwrap(),
+    )
+    .with_config(config);
     assert!(r.should_log(0) && r.should_log(10) && !r.should_log(7));
 
     // The demo: ≈2,500 grains with ~2 contacts each and a 100-cell strain grid; ≤ 200 MB for
     // ~150 stages.
     let path = rrd_path("size");
     let mut fx = fixture::<D2>([50, 50, 1], false);
-    fx.strain = StrainGrid { nx: 100, ny: 100, values: vec![0.05; 10_000], cell: [1e-3, 1e-3], ..fx.strain };
+    fx.strain = StrainGrid {
+        nx: 100,
+        ny: 100,
+        values: vec![0.05; 10_000],
+        cell: [1e-3, 1e-3],
+        ..fx.strain
+    };
     for (k, c) in fx.contacts.iter_mut().enumerate() {
         c.fn_ = 1.0 + ((k * 7919) % 1000) as f64 / 100.0;
     }
@@ -363,12 +524,21 @@ fn every_kth_stage_and_the_demo_size_budget() {
     let after_two = std::fs::metadata(&path).unwrap().len();
     let scalars = [("k0", 0.5)];
     for stage in 2..6 {
-        recorder.log_stage(&fx.stage(stage, true, &scalars, &[], &[])).unwrap();
+        recorder
+            .log_stage(&fx.stage(stage, true, &scalars, &[], &[]))
+            .unwrap();
     }
     let per_stage = (std::fs::metadata(&path).unwrap().len() - after_two) as f64 / 4.0;
     let seconds = recorder.time_spent().as_secs_f64() / 6.0;
-    eprintln!("demo-size stage: {:.0} kB, {:.1} ms to log", per_stage / 1e3, seconds * 1e3);
-    assert!(per_stage * 150.0 < 200e6, "{per_stage} bytes per stage: over the 200 MB budget");
+    eprintln!(
+        "demo-size stage: {:.0} kB, {:.1} ms to log",
+        per_stage / 1e3,
+        seconds * 1e3
+    );
+    assert!(
+        per_stage * 150.0 < 200e6,
+        "{per_stage} bytes per stage: over the 200 MB budget"
+    );
     drop(recorder);
     std::fs::remove_file(&path).ok();
 }

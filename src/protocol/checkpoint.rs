@@ -6,7 +6,7 @@
 //! shapes the compacted packing: `dim`, `seed`, `[grains]` (and a CSV file's contents),
 //! `[material]`, `[box]`, `[time]` and the protocol's compaction settings (stress, growth,
 //! damping, tolerances, step cap, and whether compaction is isotropic). Checkpoints live in
-//! `recordings/cache/<scene>-<key>.json` (or `$PSDEM_CACHE`), one JSON file each; delete the
+//! `recordings/cache/<key>.json` (or `$PSDEM_CACHE`), one JSON file each; delete the
 //! folder to clear the cache. Restoring a checkpoint continues bit for bit as the run that wrote
 //! it would have.
 
@@ -102,7 +102,8 @@ pub fn checkpoint_key(scene: &Scene) -> String {
 /// Where a scene's checkpoint lives.
 pub fn checkpoint_path(scene: &Scene) -> PathBuf {
     let dir = std::env::var_os("PSDEM_CACHE").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("recordings/cache"));
-    dir.join(format!("{}-{}.json", scene.name, checkpoint_key(scene)))
+    // Named by the key alone, so presets that differ only in dissolution settings share it.
+    dir.join(format!("{}.json", checkpoint_key(scene)))
 }
 
 impl Checkpoint {

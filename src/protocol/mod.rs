@@ -113,6 +113,9 @@ pub struct Protocol<D: Dim> {
     /// Why the run stopped early (a watchdog fired), if it did.
     pub failure: Option<String>,
     energy_bound: f64,
+    growing: bool,
+    growth_paused: bool,
+    growth_done_steps: u64,
     phase_steps: u64,
     shrink_left: u64,
     growth: Vec<f64>,
@@ -157,6 +160,9 @@ impl<D: Dim> Protocol<D> {
             compacted: None,
             failure: None,
             energy_bound: f64::INFINITY,
+            growing: false,
+            growth_paused: false,
+            growth_done_steps: 0,
             phase_steps: 0,
             shrink_left: 0,
             growth: Vec::new(),
@@ -172,7 +178,8 @@ impl<D: Dim> Protocol<D> {
         };
         // Watchdog: kinetic energy beyond all grains moving at 10 m/s (or 10× a free run's
         // initial energy) is a numerical blow-up, never physics in these scenes.
-        let mass: f64 = p.world.grains.mass.iter().sum();
+        let density = p.world.material.density;
+        let mass: f64 = p.world.grains.radius0.iter().map(|&r| density * D::grain_volume(r)).sum();
         p.energy_bound = (0.5 * mass * 100.0).max(10.0 * p.world.grains.kinetic_energy());
         match p.scene.file.protocol.clone() {
             ProtocolSpec::FreeRun { frame_interval, .. } => {
@@ -201,6 +208,7 @@ impl<D: Dim> Protocol<D> {
         self.growth = (0..w.grains.len())
             .map(|k| (w.grains.radius0[k] - w.grains.radius[k]).max(0.0) / steps)
             .collect();
+        self.growing = self.growth.iter().any(|&g| g > 0.0);
         self.phase = Phase::Forming;
         self.phase_steps = 0;
     }
@@ -271,7 +279,16 @@ impl<D: Dim> Protocol<D> {
     fn tick(&mut self) -> Progress {
         if self.world.steps % CHECK_EVERY == 0 && self.phase != Phase::Done {
             if let Err(e) = self.world.check_health(self.energy_bound) {
-                self.failure = Some(e.to_string());
+                let hint = if self.phase == Phase::Forming && matches!(e, crate::world::HealthError::Runaway { .. }) {
+                    format!(
+                        " — during formation: the grains grow faster than the packing relaxes (growth takes {} steps, and stiff contacts make each step short); raise protocol.growth_steps",
+                        self.params().growth_steps
+                    )
+                } else {
+                    String::new()
+                };
+                self.failure = Some(format!("{e}{hint}"));
+                let e = format!("{e}{hint}");
                 self.events.push(format!("stopped: {e}"));
                 self.phase = Phase::Done;
                 return Progress::Finished;
@@ -282,28 +299,23 @@ impl<D: Dim> Protocol<D> {
             Phase::Done => Progress::Finished,
             Phase::FreeRun => self.tick_free_run(),
             Phase::Forming => {
-                let growing = self.phase_steps < pp.growth_steps;
-                if growing {
-                    let density = self.world.material.density;
-                    let g = &mut self.world.grains;
-                    for k in 0..g.len() {
-                        g.radius[k] = (g.radius[k] + self.growth[k]).min(g.radius0[k]);
-                        g.update_mass(k, density);
+                // Grow by 1/`growth_steps` of the size gap per step, and only while no contact
+                // carries more than twice the force the target stress puts on a grain: growth
+                // then never stores more elastic energy than compaction will, whatever the
+                // stiffness (a stiff law has a small time step, so growth per step would
+                // otherwise outrun the packing's relaxation).
+                if self.growing {
+                    if self.phase_steps % 10 == 0 {
+                        self.growth_paused = self.world.max_contact_force() > self.growth_force_limit(&pp);
                     }
-                    if self.phase_steps % 100 == 0 {
-                        self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+                    if !self.growth_paused || self.phase_steps >= 20 * pp.growth_steps.max(1) {
+                        self.grow();
                     }
-                } else if self.phase_steps == pp.growth_steps {
-                    let density = self.world.material.density;
-                    let g = &mut self.world.grains;
-                    g.radius.clone_from(&g.radius0);
-                    g.update_masses(density);
-                    self.world.update_time_step(self.scene.file.time.dt, self.fraction);
                 }
                 self.world.step();
                 self.phase_steps += 1;
-                let relaxed = !growing && self.phase_steps % CHECK_EVERY == 0 && self.balanced();
-                if relaxed || self.phase_steps >= pp.growth_steps + pp.max_steps {
+                let relaxed = !self.growing && self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+                if relaxed || self.phase_steps >= 20 * pp.growth_steps.max(1) + pp.max_steps {
                     self.note_cap("formation", relaxed);
                     self.begin_settling();
                     return Progress::PhaseChanged;
@@ -350,6 +362,35 @@ impl<D: Dim> Protocol<D> {
                 Progress::Running
             }
             Phase::Dissolving => self.tick_dissolving(&pp),
+        }
+    }
+
+    /// Contact force above which growth waits: 2 σ d^(dim−1) (a unit thickness in 2D).
+    fn growth_force_limit(&self, pp: &PaperProtocol) -> f64 {
+        let g = &self.world.grains;
+        let d = 2.0 * g.radius0.iter().sum::<f64>() / g.len().max(1) as f64;
+        2.0 * pp.stress * d.powi(D::DIM as i32 - 1)
+    }
+
+    /// One growth increment; the last one lands every grain exactly on its final radius.
+    fn grow(&mut self) {
+        let density = self.world.material.density;
+        let g = &mut self.world.grains;
+        let mut all_done = true;
+        for k in 0..g.len() {
+            if g.radius[k] < g.radius0[k] {
+                g.radius[k] = (g.radius[k] + self.growth[k]).min(g.radius0[k]);
+                g.update_mass(k, density);
+                all_done &= g.radius[k] >= g.radius0[k];
+            }
+        }
+        self.growth_done_steps += 1;
+        if all_done {
+            self.growing = false;
+            self.events.push(format!("grains at full size after {} steps", self.phase_steps));
+        }
+        if all_done || self.growth_done_steps % 100 == 0 {
+            self.world.update_time_step(self.scene.file.time.dt, self.fraction);
         }
     }
 

@@ -32,8 +32,12 @@ fn spatial_2d(cfg: &RecordConfig) -> Vec<ContainerLike> {
         grains.push(abs(paths::FORCE_CHAINS));
     }
     grains.extend(overlays(cfg));
-    let mut cols: Vec<ContainerLike> =
-        vec![Spatial2DView::new("grains").with_origin("/").with_contents(grains).into()];
+    let mut cols: Vec<ContainerLike> = vec![
+        Spatial2DView::new("grains")
+            .with_origin("/")
+            .with_contents(grains)
+            .into(),
+    ];
     if cfg.strain || cfg.displacement {
         let mut c = Vec::new();
         if cfg.strain {
@@ -44,7 +48,12 @@ fn spatial_2d(cfg: &RecordConfig) -> Vec<ContainerLike> {
         }
         c.extend(overlays(cfg));
         let name = if cfg.strain { "strain" } else { "displacement" };
-        cols.push(Spatial2DView::new(name).with_origin("/").with_contents(c).into());
+        cols.push(
+            Spatial2DView::new(name)
+                .with_origin("/")
+                .with_contents(c)
+                .into(),
+        );
     }
     cols
 }
@@ -53,7 +62,11 @@ fn spatial_3d(cfg: &RecordConfig) -> Vec<ContainerLike> {
     let view = |name: &str, first: &str| {
         let mut c = vec![abs(first)];
         c.extend(overlays(cfg));
-        ContainerLike::from(Spatial3DView::new(name).with_origin(abs(paths::WORLD)).with_contents(c))
+        ContainerLike::from(
+            Spatial3DView::new(name)
+                .with_origin(abs(paths::WORLD))
+                .with_contents(c),
+        )
     };
     let mut tabs = vec![view("grains", paths::GRAINS)];
     if cfg.force_chains {
@@ -65,17 +78,25 @@ fn spatial_3d(cfg: &RecordConfig) -> Vec<ContainerLike> {
     let mut cols: Vec<ContainerLike> = vec![Tabs::new(tabs).into()];
     if cfg.strain {
         // In the image's own frame: the slice upright, in pixels.
-        cols.push(Spatial2DView::new("strain (mid-plane slice)").with_origin(abs(paths::STRAIN)).into());
+        cols.push(
+            Spatial2DView::new("strain (mid-plane slice)")
+                .with_origin(abs(paths::STRAIN))
+                .into(),
+        );
     }
     cols
 }
 
 fn plots(setup: &SetupData<'_>) -> ContainerLike {
     if setup.plots.is_empty() {
-        return TimeSeriesView::new("plots").with_origin(abs(paths::PLOTS)).into();
+        return TimeSeriesView::new("plots")
+            .with_origin(abs(paths::PLOTS))
+            .into();
     }
     let views = setup.plots.iter().map(|name| {
-        TimeSeriesView::new(*name).with_origin(format!("/{}/{}", paths::PLOTS, entity_name(name))).into()
+        TimeSeriesView::new(*name)
+            .with_origin(format!("/{}/{}", paths::PLOTS, entity_name(name)))
+            .into()
     });
     Grid::new(views).into()
 }
@@ -91,19 +112,40 @@ fn tabs(setup: &SetupData<'_>, cfg: &RecordConfig) -> ContainerLike {
     if cfg.fabric {
         for name in setup.polar {
             let contents = format!("/{}/{}/**", paths::FABRIC, entity_name(name));
-            tabs.push(Spatial2DView::new(*name).with_origin("/").with_contents([contents]).into());
+            tabs.push(
+                Spatial2DView::new(*name)
+                    .with_origin("/")
+                    .with_contents([contents])
+                    .into(),
+            );
         }
     }
-    tabs.push(TextLogView::new("events").with_origin(abs(paths::LOG)).into());
-    tabs.push(TextDocumentView::new("legend").with_origin(abs(paths::LEGEND)).into());
+    tabs.push(
+        TextLogView::new("events")
+            .with_origin(abs(paths::LOG))
+            .into(),
+    );
+    tabs.push(
+        TextDocumentView::new("legend")
+            .with_origin(abs(paths::LEGEND))
+            .into(),
+    );
     Tabs::new(tabs).into()
 }
 
 /// The default blueprint for a run.
 pub(super) fn default_blueprint(setup: &SetupData<'_>, cfg: &RecordConfig) -> Blueprint {
-    let mut cols = if setup.dim == 2 { spatial_2d(cfg) } else { spatial_3d(cfg) };
+    let mut cols = if setup.dim == 2 {
+        spatial_2d(cfg)
+    } else {
+        spatial_3d(cfg)
+    };
     let n_spatial = cols.len();
-    cols.push(Vertical::new([plots(setup), tabs(setup, cfg)]).with_row_shares([3.0, 2.0]).into());
+    cols.push(
+        Vertical::new([plots(setup), tabs(setup, cfg)])
+            .with_row_shares([3.0, 2.0])
+            .into(),
+    );
     let shares: Vec<f32> = std::iter::repeat_n(3.0, n_spatial).chain([3.0]).collect();
     Blueprint::new(Horizontal::new(cols).with_column_shares(shares))
         .with_time_panel(TimePanel::new().with_timeline(paths::STAGE_TIMELINE))

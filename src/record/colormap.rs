@@ -33,7 +33,8 @@ pub const MAGMA: Colormap = Colormap(&[
 ]);
 
 /// Pale salmon → red → dark red (force chains, drawn over viridis grains).
-pub const REDS: Colormap = Colormap(&[[252, 187, 161], [251, 106, 74], [203, 24, 29], [103, 0, 13]]);
+pub const REDS: Colormap =
+    Colormap(&[[252, 187, 161], [251, 106, 74], [203, 24, 29], [103, 0, 13]]);
 
 impl Colormap {
     /// The opaque colour at `t` (clamped to `[0, 1]`; NaN maps to 0).
@@ -44,7 +45,8 @@ impl Colormap {
         let k = (x.floor() as usize).min(stops.len() - 2);
         let f = x - k as f64;
         let (a, b) = (stops[k], stops[k + 1]);
-        let mix = |i: usize| (f64::from(a[i]) + f * (f64::from(b[i]) - f64::from(a[i]))).round() as u8;
+        let mix =
+            |i: usize| (f64::from(a[i]) + f * (f64::from(b[i]) - f64::from(a[i]))).round() as u8;
         [mix(0), mix(1), mix(2), 255]
     }
 
@@ -58,7 +60,10 @@ impl Colormap {
 /// The `q`-quantile (0 ≤ q ≤ 1) of the finite positive entries of `values`, or `None` if there
 /// are none. Linear time (selection, not sorting).
 pub fn positive_quantile(values: impl IntoIterator<Item = f64>, q: f64) -> Option<f64> {
-    let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite() && *x > 0.0).collect();
+    let mut v: Vec<f64> = values
+        .into_iter()
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .collect();
     if v.is_empty() {
         return None;
     }

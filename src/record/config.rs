@@ -148,10 +148,16 @@ impl RecordConfig {
             return bad("`every` must be at least 1 (1 logs every stage)".into());
         }
         if !(2..=4096).contains(&self.strain_cells) {
-            return bad(format!("`strain_cells` = {} must lie in 2..=4096", self.strain_cells));
+            return bad(format!(
+                "`strain_cells` = {} must lie in 2..=4096",
+                self.strain_cells
+            ));
         }
         if !(self.strain_range.is_finite() && self.strain_range > 0.0) {
-            return bad(format!("`strain_range` = {} must be a positive number", self.strain_range));
+            return bad(format!(
+                "`strain_range` = {} must be a positive number",
+                self.strain_range
+            ));
         }
         if !(self.displacement_scale.is_finite() && self.displacement_scale > 0.0) {
             return bad(format!(
@@ -162,11 +168,17 @@ impl RecordConfig {
         if let Some(m) = self.color_max
             && !(m.is_finite() && m > 0.0)
         {
-            return bad(format!("`color_max` = {m} must be a positive number (or left out)"));
+            return bad(format!(
+                "`color_max` = {m} must be a positive number (or left out)"
+            ));
         }
         match self.chain_threshold {
-            ChainThreshold::MeanTimes(x) | ChainThreshold::Above(x) if !(x.is_finite() && x >= 0.0) => {
-                bad(format!("`chain_threshold` value {x} must be a non-negative number"))
+            ChainThreshold::MeanTimes(x) | ChainThreshold::Above(x)
+                if !(x.is_finite() && x >= 0.0) =>
+            {
+                bad(format!(
+                    "`chain_threshold` value {x} must be a non-negative number"
+                ))
             }
             _ => Ok(()),
         }
@@ -214,15 +226,24 @@ mod tests {
     #[test]
     fn rejects_typos_and_bad_values() {
         assert!(toml::from_str::<Scene>("[record]\nforce_chain = true\n").is_err());
-        let c = RecordConfig { every: 0, ..RecordConfig::default() };
+        let c = RecordConfig {
+            every: 0,
+            ..RecordConfig::default()
+        };
         assert!(c.validate().is_err());
-        let c = RecordConfig { strain_range: -1.0, ..RecordConfig::default() };
+        let c = RecordConfig {
+            strain_range: -1.0,
+            ..RecordConfig::default()
+        };
         assert!(c.validate().is_err());
     }
 
     #[test]
     fn every_kth_stage() {
-        let c = RecordConfig { every: 3, ..RecordConfig::default() };
+        let c = RecordConfig {
+            every: 3,
+            ..RecordConfig::default()
+        };
         let logged: Vec<u64> = (0..10).filter(|&s| c.should_log(s)).collect();
         assert_eq!(logged, [0, 3, 6, 9]);
     }

@@ -24,7 +24,11 @@ fn range_text(st: &State, cfg: &RecordConfig) -> String {
 /// The legend's markdown for the current state.
 pub(super) fn markdown(cfg: &RecordConfig, st: &State) -> String {
     let mut md = String::new();
-    let title = if st.title.is_empty() { "psdem run" } else { st.title.as_str() };
+    let title = if st.title.is_empty() {
+        "psdem run"
+    } else {
+        st.title.as_str()
+    };
     let _ = writeln!(md, "# {title}\n");
     if !st.description.is_empty() {
         let _ = writeln!(md, "{}\n", st.description);
@@ -66,9 +70,15 @@ pub(super) fn markdown(cfg: &RecordConfig, st: &State) -> String {
             cfg.displacement_scale
         );
     }
-    let _ = writeln!(md, "**Walls** (`/world/walls`): grey; an absent wall (free surface) is not drawn.\n");
+    let _ = writeln!(
+        md,
+        "**Walls** (`/world/walls`): grey; an absent wall (free surface) is not drawn.\n"
+    );
     if cfg.circles {
-        let _ = writeln!(md, "**Circles** (`/world/circles`): the measurement circles (spheres in 3D).\n");
+        let _ = writeln!(
+            md,
+            "**Circles** (`/world/circles`): the measurement circles (spheres in 3D).\n"
+        );
     }
     if cfg.fabric {
         let _ = writeln!(
@@ -77,12 +87,19 @@ pub(super) fn markdown(cfg: &RecordConfig, st: &State) -> String {
              normalised to their maximum (in the label); the grey circle is the maximum.\n"
         );
     }
-    let _ = writeln!(md, "Logged every {} stage(s); `/plots/record_time` is the time spent logging each.", cfg.every);
+    let _ = writeln!(
+        md,
+        "Logged every {} stage(s); `/plots/record_time` is the time spent logging each.",
+        cfg.every
+    );
     md
 }
 
 /// Log the legend (static).
 pub(super) fn log(rec: &RecordingStream, cfg: &RecordConfig, st: &State) -> Result<()> {
-    rec.log_static(paths::LEGEND, &rerun::TextDocument::from_markdown(markdown(cfg, st)))?;
+    rec.log_static(
+        paths::LEGEND,
+        &rerun::TextDocument::from_markdown(markdown(cfg, st)),
+    )?;
     Ok(())
 }

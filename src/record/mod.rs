@@ -28,7 +28,8 @@
 //! In 2D the scene lies in x–y with y up, while Rerun's 2D views put y down. The data are logged in
 //! true coordinates and `/world` (and `/fabric`) carry a static `Transform3D` with scale
 //! `(1, −1, 1)`; the default blueprint's 2D views have origin `/`, so the flip applies and the
-//! sample shows upright while hovering reports true coordinates.
+//! sample shows upright. Hovering an instance shows its true (logged) coordinates; only the
+//! view's own cursor readout ("Hover position", in the view's root frame) has y negated.
 
 mod blueprint;
 mod charts;
@@ -80,7 +81,9 @@ pub mod paths {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// The `.rrd` file could not be created.
-    #[error("could not create the recording {path}: {source} (check that the directory exists and is writable)")]
+    #[error(
+        "could not create the recording {path}: {source} (check that the directory exists and is writable)"
+    )]
     Create {
         /// The file asked for.
         path: std::path::PathBuf,

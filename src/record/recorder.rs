@@ -7,7 +7,10 @@ use std::time::{Duration, Instant};
 
 use rerun::RecordingStream;
 
-use super::{Histogram, RecordConfig, RecordError, Result, StrainGrid, blueprint, charts, legend, paths, world};
+use super::{
+    Histogram, RecordConfig, RecordError, Result, StrainGrid, blueprint, charts, legend, paths,
+    world,
+};
 use crate::math::Dim;
 use crate::world::{GrainContact, Grains, Wall};
 
@@ -35,7 +38,14 @@ pub struct SetupData<'a> {
 impl<'a> SetupData<'a> {
     /// A setup with a title and nothing announced.
     pub fn new(dim: usize, title: &'a str) -> Self {
-        Self { dim, title, description: "", plots: &[], histograms: &[], polar: &[] }
+        Self {
+            dim,
+            title,
+            description: "",
+            plots: &[],
+            histograms: &[],
+            polar: &[],
+        }
     }
 }
 
@@ -112,8 +122,6 @@ pub(super) struct State {
     pub legend_dirty: bool,
     /// Wall-clock time spent in `log_stage` (flush included).
     pub spent: Duration,
-    /// Stages logged.
-    pub stages: u64,
 }
 
 /// Records a run into a Rerun stream; see the module docs for the entities.
@@ -134,12 +142,19 @@ impl Recorder {
     /// [`Recorder::log_stage`] ends with a blocking flush, so once it returns the stage is in the
     /// file. A run killed afterwards leaves a file whose completed stages decode (only the
     /// footer, an index written when the recorder is dropped, is missing).
-    pub fn to_file(path: impl AsRef<Path>, app_id: &'static str, recording_name: &str) -> Result<Self> {
+    pub fn to_file(
+        path: impl AsRef<Path>,
+        app_id: &'static str,
+        recording_name: &str,
+    ) -> Result<Self> {
         let path = path.as_ref();
         let rec = rerun::RecordingStreamBuilder::new(app_id)
             .recording_name(recording_name)
             .save(path)
-            .map_err(|source| RecordError::Create { path: path.to_owned(), source })?;
+            .map_err(|source| RecordError::Create {
+                path: path.to_owned(),
+                source,
+            })?;
         // `log_tick` (a counter per log call) is noise next to `stage`; keep `log_time`.
         rec.set_log_tick_enabled(false);
         Ok(Self::from_stream(rec))
@@ -147,7 +162,11 @@ impl Recorder {
 
     /// Log into a stream the caller owns (the live explorer's in-memory stream).
     pub fn from_stream(rec: RecordingStream) -> Self {
-        Self { rec, config: RecordConfig::default(), state: Mutex::new(State::default()) }
+        Self {
+            rec,
+            config: RecordConfig::default(),
+            state: Mutex::new(State::default()),
+        }
     }
 
     /// Use `config` (the scene's `[record]` section) instead of the defaults. Out-of-range
@@ -191,7 +210,10 @@ impl Recorder {
     /// blueprint. Call before the first stage.
     pub fn log_setup(&self, setup: &SetupData<'_>) -> Result<()> {
         if !matches!(setup.dim, 2 | 3) {
-            return Err(RecordError::Mismatch(format!("dimension {} is neither 2 nor 3", setup.dim)));
+            return Err(RecordError::Mismatch(format!(
+                "dimension {} is neither 2 nor 3",
+                setup.dim
+            )));
         }
         let mut st = self.lock();
         st.title = setup.title.to_owned();
@@ -208,8 +230,12 @@ impl Recorder {
     /// Set the `stage` and `sim_time` timelines for what is logged next (done by `log_stage`;
     /// useful to stamp events between stages).
     pub fn set_time(&self, stage: u64, sim_time: f64) {
-        self.rec.set_time_sequence(paths::STAGE_TIMELINE, i64::try_from(stage).unwrap_or(i64::MAX));
-        self.rec.set_duration_secs(paths::SIM_TIME_TIMELINE, sim_time);
+        self.rec.set_time_sequence(
+            paths::STAGE_TIMELINE,
+            i64::try_from(stage).unwrap_or(i64::MAX),
+        );
+        self.rec
+            .set_duration_secs(paths::SIM_TIME_TIMELINE, sim_time);
     }
 
     /// Log one equilibration stage (everything the config turns on), then flush, so the stage
@@ -263,17 +289,22 @@ impl Recorder {
             legend::log(&self.rec, cfg, &st)?;
             st.legend_dirty = false;
         }
-        rec.log(format!("{}/record_time", paths::PLOTS), &rerun::Scalars::single(start.elapsed().as_secs_f64()))?;
+        rec.log(
+            format!("{}/record_time", paths::PLOTS),
+            &rerun::Scalars::single(start.elapsed().as_secs_f64()),
+        )?;
         self.flush()?;
         st.spent += start.elapsed();
-        st.stages += 1;
         Ok(())
     }
 
     /// Add a line to the event log `/log`, stamped with the current stage (the last one logged
     /// or set with [`Recorder::set_time`]).
     pub fn log_event(&self, text: &str, level: EventLevel) -> Result<()> {
-        self.rec.log(paths::LOG, &rerun::TextLog::new(text).with_level(level.rerun()))?;
+        self.rec.log(
+            paths::LOG,
+            &rerun::TextLog::new(text).with_level(level.rerun()),
+        )?;
         Ok(())
     }
 
@@ -293,7 +324,9 @@ impl Recorder {
             return Ok(());
         }
         if let Some(d) = st.dim {
-            return Err(RecordError::Mismatch(format!("recording already set up as {d}D, not {dim}D")));
+            return Err(RecordError::Mismatch(format!(
+                "recording already set up as {d}D, not {dim}D"
+            )));
         }
         st.dim = Some(dim);
         let flip = rerun::Transform3D::from_scale([1.0, -1.0, 1.0]);
@@ -301,8 +334,12 @@ impl Recorder {
             self.rec.log_static(paths::WORLD, &flip)?;
         } else {
             // The identity replaces a 2D flip left by an earlier run on the same stream.
-            self.rec.log_static(paths::WORLD, &rerun::Transform3D::from_scale([1.0, 1.0, 1.0]))?;
-            self.rec.log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+            self.rec.log_static(
+                paths::WORLD,
+                &rerun::Transform3D::from_scale([1.0, 1.0, 1.0]),
+            )?;
+            self.rec
+                .log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         }
         // Rose diagrams are drawn counter-clockwise from +x with y up, in a 2D view.
         self.rec.log_static(paths::FABRIC, &flip)?;

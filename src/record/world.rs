@@ -51,9 +51,19 @@ fn grain_field<D: Dim>(s: &StageData<'_, D>, by: ColorBy) -> Result<Vec<f64>> {
     Ok(match by {
         ColorBy::SumFn => g.sum_fn.clone(),
         ColorBy::RadiusChange => (0..n)
-            .map(|k| if g.radius0[k] > 0.0 { 1.0 - g.radius[k] / g.radius0[k] } else { 0.0 })
+            .map(|k| {
+                if g.radius0[k] > 0.0 {
+                    1.0 - g.radius[k] / g.radius0[k]
+                } else {
+                    0.0
+                }
+            })
             .collect(),
-        ColorBy::Blocked => g.rot_blocked.iter().map(|&b| f64::from(u8::from(b))).collect(),
+        ColorBy::Blocked => g
+            .rot_blocked
+            .iter()
+            .map(|&b| f64::from(u8::from(b)))
+            .collect(),
         ColorBy::Coordination => {
             let mut z = vec![0.0; n];
             for c in s.contacts.iter().filter(|c| c.fn_ > 0.0) {
@@ -68,21 +78,30 @@ fn grain_field<D: Dim>(s: &StageData<'_, D>, by: ColorBy) -> Result<Vec<f64>> {
 
 fn check_slots(i: usize, j: usize, n: usize) -> Result<()> {
     if i >= n || j >= n {
-        return Err(mismatch(format!("contact ({i}, {j}) refers to a slot beyond the {n} grains")));
+        return Err(mismatch(format!(
+            "contact ({i}, {j}) refers to a slot beyond the {n} grains"
+        )));
     }
     Ok(())
 }
 
 /// The grain colour range: fixed for the run at the first stage that determines it (for ΣF_N,
 /// the first with loaded contacts).
-fn grain_range<D: Dim>(cfg: &RecordConfig, st: &mut State, field: &[f64], loaded: bool) -> (f64, f64) {
+fn grain_range<D: Dim>(
+    cfg: &RecordConfig,
+    st: &mut State,
+    field: &[f64],
+    loaded: bool,
+) -> (f64, f64) {
     if let Some(r) = st.grain_range {
         return r;
     }
     let fixed = match cfg.color_by {
         // Only a stage with loaded contacts fixes it (not a preview during formation).
         ColorBy::SumFn if !loaded => cfg.color_max,
-        ColorBy::SumFn => cfg.color_max.or_else(|| positive_quantile(field.iter().copied(), 0.98)),
+        ColorBy::SumFn => cfg
+            .color_max
+            .or_else(|| positive_quantile(field.iter().copied(), 0.98)),
         ColorBy::RadiusChange => Some(cfg.color_max.unwrap_or(1.0)),
         ColorBy::Coordination => Some(cfg.color_max.unwrap_or((2 * D::DIM + 2) as f64)),
         ColorBy::Blocked => Some(1.0),
@@ -94,7 +113,10 @@ fn grain_range<D: Dim>(cfg: &RecordConfig, st: &mut State, field: &[f64], loaded
             (0.0, hi)
         }
         // No loaded contacts yet: a provisional range, not fixed.
-        None => (0.0, positive_quantile(field.iter().copied(), 0.98).unwrap_or(1.0)),
+        None => (
+            0.0,
+            positive_quantile(field.iter().copied(), 0.98).unwrap_or(1.0),
+        ),
     }
 }
 
@@ -110,9 +132,10 @@ pub(super) fn log_grains<D: Dim>(
     let loaded = s.contacts.iter().any(|c| c.fn_ > 0.0);
     let (lo, hi) = grain_range::<D>(cfg, st, &field, loaded);
     let colors: Vec<[u8; 4]> = match cfg.color_by {
-        ColorBy::Blocked => {
-            field.iter().map(|&b| if b > 0.5 { BLOCKED_COLOR } else { FREE_COLOR }).collect()
-        }
+        ColorBy::Blocked => field
+            .iter()
+            .map(|&b| if b > 0.5 { BLOCKED_COLOR } else { FREE_COLOR })
+            .collect(),
         _ => field.iter().map(|&v| VIRIDIS.map(v, lo, hi)).collect(),
     };
     let radii = g.radius.iter().map(|&r| r as f32);
@@ -142,7 +165,11 @@ pub(super) fn log_chains<D: Dim>(
 ) -> Result<()> {
     let g = s.grains;
     let n = g.len();
-    let loaded: Vec<_> = s.contacts.iter().filter(|c| c.fn_ > 0.0 && c.fn_.is_finite()).collect();
+    let loaded: Vec<_> = s
+        .contacts
+        .iter()
+        .filter(|c| c.fn_ > 0.0 && c.fn_.is_finite())
+        .collect();
     if st.chain_scale.is_none()
         && let Some(f_ref) = positive_quantile(loaded.iter().map(|c| c.fn_), 0.95)
     {
@@ -173,7 +200,9 @@ pub(super) fn log_chains<D: Dim>(
         rec.log(paths::FORCE_CHAINS, &arch)?;
     } else {
         let strips = ends.iter().map(|&(a, b)| [p3::<D>(a), p3::<D>(b)]);
-        let arch = rerun::LineStrips3D::new(strips).with_radii(radii).with_colors(colors);
+        let arch = rerun::LineStrips3D::new(strips)
+            .with_radii(radii)
+            .with_colors(colors);
         rec.log(paths::FORCE_CHAINS, &arch)?;
     }
     Ok(())
@@ -220,7 +249,9 @@ pub(super) fn log_walls<D: Dim>(rec: &RecordingStream, s: &StageData<'_, D>) -> 
                 ]
             })
             .collect();
-        let arch = rerun::LineStrips3D::new(strips).with_radii([width]).with_colors([WALL_COLOR]);
+        let arch = rerun::LineStrips3D::new(strips)
+            .with_radii([width])
+            .with_colors([WALL_COLOR]);
         rec.log(paths::WALLS, &arch)?;
     }
     Ok(())
@@ -247,30 +278,47 @@ pub(super) fn log_strain<D: Dim>(
     }
     let [a0, a1] = grid.plane;
     if a0 >= D::DIM || a1 >= D::DIM || a0 == a1 || (D::DIM == 2 && grid.plane != [0, 1]) {
-        return Err(mismatch(format!("strain grid plane {:?} in a {}D scene", grid.plane, D::DIM)));
+        return Err(mismatch(format!(
+            "strain grid plane {:?} in a {}D scene",
+            grid.plane,
+            D::DIM
+        )));
     }
     let normal = 3 - a0 - a1;
     let mut rgba = Vec::with_capacity(nx * ny * 4);
     for row in (0..ny).rev() {
         for &v in &grid.values[row * nx..(row + 1) * nx] {
-            let c = if v.is_nan() { [0, 0, 0, 0] } else { MAGMA.map(v, 0.0, cfg.strain_range) };
+            let c = if v.is_nan() {
+                [0, 0, 0, 0]
+            } else {
+                MAGMA.map(v, 0.0, cfg.strain_range)
+            };
             rgba.extend_from_slice(&c);
         }
     }
     let (w, h) = (u32::try_from(nx), u32::try_from(ny));
     let (Ok(w), Ok(h)) = (w, h) else {
-        return Err(mismatch(format!("strain grid {nx}×{ny} is too large for an image")));
+        return Err(mismatch(format!(
+            "strain grid {nx}×{ny} is too large for an image"
+        )));
     };
     let axis = |k: usize, len: f64| {
         let mut v = glam::Vec3::ZERO;
         v[k] = len as f32;
         v
     };
-    let mat = glam::Mat3::from_cols(axis(a0, grid.cell[0]), axis(a1, -grid.cell[1]), axis(normal, 1.0));
+    let mat = glam::Mat3::from_cols(
+        axis(a0, grid.cell[0]),
+        axis(a1, -grid.cell[1]),
+        axis(normal, 1.0),
+    );
     let translation = axis(a0, grid.origin[0])
         + axis(a1, grid.origin[1] + grid.cell[1] * ny as f64)
         + axis(normal, grid.slice_coord.unwrap_or(0.0));
-    rec.log(paths::STRAIN, &rerun::Transform3D::from_translation_mat3x3(translation, mat))?;
+    rec.log(
+        paths::STRAIN,
+        &rerun::Transform3D::from_translation_mat3x3(translation, mat),
+    )?;
     rec.log(paths::STRAIN, &rerun::Image::from_rgba32(rgba, [w, h]))?;
     Ok(())
 }
