@@ -5,13 +5,19 @@
 //! skin since the build; radii that shrink never invalidate it. Each pair carries its
 //! tangential spring, copied across rebuilds by a merge of the two sorted lists.
 //!
-//! For the multi-threaded force loop every grain also has its incident pairs in ascending pair
-//! order (`adj`): summing a grain's pair forces in that order is exactly the order in which a
-//! serial loop over pairs adds them, so one and many threads give bitwise identical forces.
+//! For the force loop the grains are cut into blocks of [`BLOCK`] slots (a constant, so the result
+//! cannot depend on the number of threads). A block owns the pairs whose first grain it holds
+//! (they are contiguous, the list being sorted by `i`); it adds their forces to its own grains in
+//! pair order. A pair whose second grain lies in a later block is a *cross* pair: its force is
+//! stored and added to that grain afterwards, in pair order (`cross`). So one and many threads
+//! add the same numbers in the same order and give bitwise identical forces.
 
 use rayon::prelude::*;
 
 use crate::math::{Dim, VectorOps};
+
+/// Grain slots per block of the force loop (see the module documentation).
+pub const BLOCK: usize = 1024;
 
 /// Candidate grain pairs and their per-pair state (structure of arrays).
 #[derive(Clone, Debug, Default)]
@@ -28,10 +34,12 @@ pub struct PairList<D: Dim> {
     pub force: Vec<D::Vector>,
     /// n × tangential force (filled by the parallel path).
     pub cross: Vec<D::Angular>,
-    /// CSR offsets into `adj`, one per grain plus one.
-    pub adj_start: Vec<u32>,
-    /// Incident pairs of each grain: `pair << 1 | (grain is j)`.
-    pub adj: Vec<u32>,
+    /// First pair of each block of [`BLOCK`] grains, plus the total (length blocks + 1).
+    pub block_start: Vec<u32>,
+    /// CSR offsets into `cross`, one per grain plus one.
+    pub cross_start: Vec<u32>,
+    /// Cross pairs whose second grain is each grain, in ascending pair order.
+    pub cross_pairs: Vec<u32>,
 }
 
 impl<D: Dim> PairList<D> {
@@ -88,7 +96,7 @@ impl<D: Dim> PairList<D> {
         self.fn_ = vec![0.0; total];
         self.force = vec![D::Vector::ZERO; total];
         self.cross = vec![D::Angular::ZERO; total];
-        self.build_adjacency(n);
+        self.build_blocks(n);
     }
 
     /// Renumber grains after removals: `map[old] = Some(new)` or `None` for a removed grain.
@@ -108,27 +116,45 @@ impl<D: Dim> PairList<D> {
         self.ft.truncate(k);
     }
 
-    fn build_adjacency(&mut self, n: usize) {
+    fn build_blocks(&mut self, n: usize) {
+        let blocks = n.div_ceil(BLOCK);
+        let mut start = Vec::with_capacity(blocks + 1);
+        let mut p = 0;
+        for b in 0..blocks {
+            while p < self.len() && (self.i[p] as usize) < b * BLOCK {
+                p += 1;
+            }
+            start.push(p as u32);
+        }
+        start.push(self.len() as u32);
         let mut count = vec![0u32; n + 1];
         for p in 0..self.len() {
-            count[self.i[p] as usize + 1] += 1;
-            count[self.j[p] as usize + 1] += 1;
+            let (a, b) = (self.i[p] as usize, self.j[p] as usize);
+            if a / BLOCK != b / BLOCK {
+                count[b + 1] += 1;
+            }
         }
         for g in 0..n {
             count[g + 1] += count[g];
         }
         let mut fill = count.clone();
-        let mut adj = vec![0u32; 2 * self.len()];
-        // Ascending pair order within each grain's list.
+        let mut cross = vec![0u32; count[n] as usize];
         for p in 0..self.len() {
             let (a, b) = (self.i[p] as usize, self.j[p] as usize);
-            adj[fill[a] as usize] = (p as u32) << 1;
-            fill[a] += 1;
-            adj[fill[b] as usize] = ((p as u32) << 1) | 1;
-            fill[b] += 1;
+            if a / BLOCK != b / BLOCK {
+                cross[fill[b] as usize] = p as u32;
+                fill[b] += 1;
+            }
         }
-        self.adj_start = count;
-        self.adj = adj;
+        self.block_start = start;
+        self.cross_start = count;
+        self.cross_pairs = cross;
+    }
+
+    /// Whether pair `p` crosses into a later block.
+    #[inline]
+    pub fn is_cross(&self, p: usize) -> bool {
+        self.i[p] as usize / BLOCK != self.j[p] as usize / BLOCK
     }
 }
 
@@ -301,8 +327,8 @@ mod tests {
         l.rebuild(&pos, &r, 0.2);
         assert_eq!(l.ft[1], DVec2::new(0.0, 3.0));
         assert_eq!(l.ft[0], DVec2::ZERO);
-        // Grain 1 is j of pair 0 then i of pair 1.
-        let s = l.adj_start[1] as usize;
-        assert_eq!(&l.adj[s..s + 2], &[1, 2]);
+        // One block: no cross pairs.
+        assert_eq!(l.block_start, vec![0, 2]);
+        assert!(l.cross_pairs.is_empty());
     }
 }

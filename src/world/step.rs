@@ -15,9 +15,19 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::{Side, World, WallMode};
+use super::neighbours::BLOCK;
+use super::{PairList, Side, World, WallMode};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{LawConsts, PairInput, pair_force, pair_force_law};
+
+/// The grain arrays the contact kernel reads (borrowed apart from the force arrays it writes).
+struct KernelView<'a, D: Dim> {
+    pos: &'a [D::Vector],
+    vel: &'a [D::Vector],
+    omega: &'a [D::Angular],
+    radius: &'a [f64],
+    mass: &'a [f64],
+}
 
 /// Grains per rayon task in the element-wise loops.
 const MIN_LEN: usize = 1024;
@@ -59,16 +69,6 @@ impl<D: Dim> World<D> {
         let c = LawConsts::new(&self.material, self.dt);
         self.pair_forces(&c);
         self.wall_and_body_forces(&c);
-    }
-
-    /// Grain–grain forces, on one thread or many (same bits), with the law fixed at compile time.
-    fn pair_forces(&mut self, c: &LawConsts) {
-        match (self.use_threads(), c.hertz) {
-            (false, false) => self.pair_forces_serial::<false>(c),
-            (false, true) => self.pair_forces_serial::<true>(c),
-            (true, false) => self.pair_forces_parallel::<false>(c),
-            (true, true) => self.pair_forces_parallel::<true>(c),
-        }
     }
 
     fn use_threads(&self) -> bool {
@@ -171,24 +171,31 @@ impl<D: Dim> World<D> {
         self.check_pair_indices();
     }
 
+    /// Grain–grain forces, with the law fixed at compile time: blocks of grains in parallel, then
+    /// the cross-block pairs (see `neighbours.rs`); the same additions in the same order on any
+    /// number of threads.
+    fn pair_forces(&mut self, c: &LawConsts) {
+        if c.hertz { self.pair_forces_blocked::<true>(c) } else { self.pair_forces_blocked::<false>(c) }
+    }
+
     /// The contact of pair `(i, j)`, or `None` when the two grains do not touch.
     ///
     /// # Safety
-    /// `i` and `j` must be below `g.len()` (every grain array has that length). The neighbour
-    /// list only holds such pairs: it is built from `0..len` and remapped on removals, and
+    /// `i` and `j` must be below the length of every array of `v`. The neighbour list only holds
+    /// such pairs: it is built from `0..len` and remapped on removals, and
     /// [`Self::check_pair_indices`] asserts it after every build.
     #[inline(always)]
     unsafe fn pair_contact<const HERTZ: bool>(
         c: &LawConsts,
-        g: &super::Grains<D>,
+        v: &KernelView<'_, D>,
         i: usize,
         j: usize,
         ft_old: D::Vector,
     ) -> Option<crate::physics::PairOutput<D>> {
-        debug_assert!(i < g.len() && j < g.len());
-        // SAFETY: the caller guarantees i, j < g.len() for all the grain arrays read here.
+        debug_assert!(i < v.pos.len() && j < v.pos.len());
+        // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
         let (xi, xj, ri, rj) = unsafe {
-            (*g.pos.get_unchecked(i), *g.pos.get_unchecked(j), *g.radius.get_unchecked(i), *g.radius.get_unchecked(j))
+            (*v.pos.get_unchecked(i), *v.pos.get_unchecked(j), *v.radius.get_unchecked(i), *v.radius.get_unchecked(j))
         };
         let dx = xj - xi;
         let d2 = dx.length_squared();
@@ -200,12 +207,12 @@ impl<D: Dim> World<D> {
         let n = dx * (1.0 / d);
         // SAFETY: as above.
         let (vi, vj, wi, wj) = unsafe {
-            (*g.vel.get_unchecked(i), *g.vel.get_unchecked(j), *g.omega.get_unchecked(i), *g.omega.get_unchecked(j))
+            (*v.vel.get_unchecked(i), *v.vel.get_unchecked(j), *v.omega.get_unchecked(i), *v.omega.get_unchecked(j))
         };
         let vrel = (vj + D::ang_cross(wj, n * (-rj))) - (vi + D::ang_cross(wi, n * ri));
         let mstar = if c.needs_mass {
             // SAFETY: as above.
-            let (mi, mj) = unsafe { (*g.mass.get_unchecked(i), *g.mass.get_unchecked(j)) };
+            let (mi, mj) = unsafe { (*v.mass.get_unchecked(i), *v.mass.get_unchecked(j)) };
             mi * mj / (mi + mj)
         } else {
             0.0
@@ -223,105 +230,128 @@ impl<D: Dim> World<D> {
         Some(pair_force_law::<D, HERTZ>(c, &input))
     }
 
-    /// The invariant the unchecked accesses rest on: every pair index is a valid grain slot.
+    /// The invariant the unchecked accesses rest on: every pair index is a valid grain slot and
+    /// every pair of a block has its first grain in that block.
     fn check_pair_indices(&self) {
-        let n = self.grains.len() as u32;
-        assert!(
-            self.pairs.i.iter().chain(&self.pairs.j).all(|&k| k < n) && self.pairs.adj_start.len() == self.grains.len() + 1,
-            "neighbour list refers to grains that do not exist"
-        );
+        let n = self.grains.len();
+        let pl = &self.pairs;
+        let ok_idx = pl.i.iter().chain(&pl.j).all(|&k| (k as usize) < n);
+        let ok_blocks = pl.block_start.len() == n.div_ceil(BLOCK) + 1
+            && (0..pl.block_start.len() - 1).all(|b| {
+                (pl.block_start[b] as usize..pl.block_start[b + 1] as usize).all(|p| pl.i[p] as usize / BLOCK == b)
+            });
+        assert!(ok_idx && ok_blocks, "neighbour list inconsistent with the grains (a bug: please report it)");
     }
 
-    fn pair_forces_serial<const HERTZ: bool>(&mut self, c: &LawConsts) {
+    fn pair_forces_blocked<const HERTZ: bool>(&mut self, c: &LawConsts) {
+        let threads = self.use_threads();
         let g = &mut self.grains;
-        g.force.fill(D::Vector::ZERO);
-        g.torque.fill(D::Angular::ZERO);
-        g.sum_fn.fill(0.0);
-        let pl = &mut self.pairs;
-        for p in 0..pl.i.len() {
-            let (i, j) = (pl.i[p] as usize, pl.j[p] as usize);
-            // SAFETY: pair indices are valid slots (check_pair_indices after every build).
-            match unsafe { Self::pair_contact::<HERTZ>(c, g, i, j, pl.ft[p]) } {
-                Some(out) => {
-                    let f = out.fn_.max(0.0);
-                    // SAFETY: as above; all grain arrays have the same length.
-                    unsafe {
-                        let (ri, rj) = (*g.radius.get_unchecked(i), *g.radius.get_unchecked(j));
-                        *g.force.get_unchecked_mut(i) += out.force_i;
-                        *g.force.get_unchecked_mut(j) -= out.force_i;
-                        *g.torque.get_unchecked_mut(i) += out.cross * ri;
-                        *g.torque.get_unchecked_mut(j) += out.cross * rj;
-                        *g.sum_fn.get_unchecked_mut(i) += f;
-                        *g.sum_fn.get_unchecked_mut(j) += f;
-                    }
-                    pl.ft[p] = out.ft_spring;
-                    pl.fn_[p] = out.fn_;
-                }
-                None => {
-                    pl.ft[p] = D::Vector::ZERO;
-                    pl.fn_[p] = f64::NAN;
-                }
-            }
+        let n = g.len();
+        let view = KernelView { pos: &g.pos, vel: &g.vel, omega: &g.omega, radius: &g.radius, mass: &g.mass };
+        let PairList { i: pi, j: pj, ft, fn_, force: pforce, cross: pcross, block_start, cross_start, cross_pairs } =
+            &mut self.pairs;
+        let (pi, pj, bs): (&[u32], &[u32], &[u32]) = (pi, pj, block_start);
+        let blocks = n.div_ceil(BLOCK);
+        let mut tasks = Vec::with_capacity(blocks);
+        let (mut ft_r, mut fn_r, mut pf_r, mut pc_r) = (&mut ft[..], &mut fn_[..], &mut pforce[..], &mut pcross[..]);
+        let (mut f_r, mut t_r, mut s_r) = (&mut g.force[..], &mut g.torque[..], &mut g.sum_fn[..]);
+        for b in 0..blocks {
+            let np = (bs[b + 1] - bs[b]) as usize;
+            let ng = BLOCK.min(n - b * BLOCK);
+            let (a, r) = std::mem::take(&mut ft_r).split_at_mut(np);
+            ft_r = r;
+            let (bn, r) = std::mem::take(&mut fn_r).split_at_mut(np);
+            fn_r = r;
+            let (pf, r) = std::mem::take(&mut pf_r).split_at_mut(np);
+            pf_r = r;
+            let (pc, r) = std::mem::take(&mut pc_r).split_at_mut(np);
+            pc_r = r;
+            let (f, r) = std::mem::take(&mut f_r).split_at_mut(ng);
+            f_r = r;
+            let (t, r) = std::mem::take(&mut t_r).split_at_mut(ng);
+            t_r = r;
+            let (sf, r) = std::mem::take(&mut s_r).split_at_mut(ng);
+            s_r = r;
+            tasks.push((b, a, bn, pf, pc, f, t, sf));
         }
-    }
-
-    /// Same result as `pair_forces_serial`, bit for bit: pair forces in parallel, then
-    /// each grain sums its pairs in ascending pair order (the serial loop's order).
-    fn pair_forces_parallel<const HERTZ: bool>(&mut self, c: &LawConsts) {
-        let g = &self.grains;
-        let pl = &mut self.pairs;
-        let (pi, pj) = (&pl.i, &pl.j);
-        pl.ft
-            .par_iter_mut()
-            .zip(pl.fn_.par_iter_mut())
-            .zip(pl.force.par_iter_mut().zip(pl.cross.par_iter_mut()))
-            .enumerate()
-            .with_min_len(MIN_LEN)
-            .for_each(|(p, ((ft, fnp), (fp, cp)))| {
+        let run = |(b, ft_b, fn_b, pf_b, pc_b, f_b, t_b, s_b): (
+            usize,
+            &mut [D::Vector],
+            &mut [f64],
+            &mut [D::Vector],
+            &mut [D::Angular],
+            &mut [D::Vector],
+            &mut [D::Angular],
+            &mut [f64],
+        )| {
+            f_b.fill(D::Vector::ZERO);
+            t_b.fill(D::Angular::ZERO);
+            s_b.fill(0.0);
+            let base = b * BLOCK;
+            let end = base + f_b.len();
+            let p0 = bs[b] as usize;
+            for k in 0..ft_b.len() {
+                let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
                 // SAFETY: pair indices are valid slots (check_pair_indices after every build).
-                match unsafe { Self::pair_contact::<HERTZ>(c, g, pi[p] as usize, pj[p] as usize, *ft) } {
+                match unsafe { Self::pair_contact::<HERTZ>(c, &view, i, j, ft_b[k]) } {
                     Some(out) => {
-                        *ft = out.ft_spring;
-                        *fnp = out.fn_;
-                        *fp = out.force_i;
-                        *cp = out.cross;
+                        let fpos = out.fn_.max(0.0);
+                        // SAFETY: i lies in this block (block_start), so i − base < f_b.len();
+                        // j − base is used only when j < end. radius has every grain.
+                        unsafe {
+                            let li = i - base;
+                            *f_b.get_unchecked_mut(li) += out.force_i;
+                            *t_b.get_unchecked_mut(li) += out.cross * *view.radius.get_unchecked(i);
+                            *s_b.get_unchecked_mut(li) += fpos;
+                            if j < end {
+                                let lj = j - base;
+                                *f_b.get_unchecked_mut(lj) -= out.force_i;
+                                *t_b.get_unchecked_mut(lj) += out.cross * *view.radius.get_unchecked(j);
+                                *s_b.get_unchecked_mut(lj) += fpos;
+                            } else {
+                                pf_b[k] = out.force_i;
+                                pc_b[k] = out.cross;
+                            }
+                        }
+                        ft_b[k] = out.ft_spring;
+                        fn_b[k] = out.fn_;
                     }
                     None => {
-                        *ft = D::Vector::ZERO;
-                        *fnp = f64::NAN;
+                        ft_b[k] = D::Vector::ZERO;
+                        fn_b[k] = f64::NAN;
                     }
                 }
-            });
-        let (adj_start, adj, pfn, pforce, pcross) = (&pl.adj_start, &pl.adj, &pl.fn_, &pl.force, &pl.cross);
-        let g = &mut self.grains;
-        let radius = &g.radius;
-        g.force
-            .par_iter_mut()
-            .zip(g.torque.par_iter_mut().zip(g.sum_fn.par_iter_mut()))
-            .enumerate()
-            .with_min_len(MIN_LEN)
-            .for_each(|(k, (f, (t, s)))| {
-                let mut fa = D::Vector::ZERO;
-                let mut ta = D::Angular::ZERO;
-                let mut sa = 0.0;
-                for &e in &adj[adj_start[k] as usize..adj_start[k + 1] as usize] {
-                    let p = (e >> 1) as usize;
-                    let fnp = pfn[p];
-                    if fnp.is_nan() {
-                        continue;
-                    }
-                    if e & 1 == 0 {
-                        fa += pforce[p];
-                    } else {
-                        fa -= pforce[p];
-                    }
-                    ta += pcross[p] * radius[k];
-                    sa += fnp.max(0.0);
+            }
+        };
+        if threads {
+            tasks.into_par_iter().for_each(run);
+        } else {
+            tasks.into_iter().for_each(run);
+        }
+        // Cross pairs, added to their second grain in pair order.
+        let (cs, cp, pfn, pforce, pcross, radius): (&[u32], &[u32], &[f64], &[D::Vector], &[D::Angular], &[f64]) =
+            (cross_start, cross_pairs, fn_, pforce, pcross, &g.radius);
+        let add = |(k, (f, (t, s))): (usize, (&mut D::Vector, (&mut D::Angular, &mut f64)))| {
+            for &p in &cp[cs[k] as usize..cs[k + 1] as usize] {
+                let p = p as usize;
+                if pfn[p].is_nan() {
+                    continue;
                 }
-                *f = fa;
-                *t = ta;
-                *s = sa;
-            });
+                *f -= pforce[p];
+                *t += pcross[p] * radius[k];
+                *s += pfn[p].max(0.0);
+            }
+        };
+        if threads && n >= 4 * MIN_LEN {
+            g.force
+                .par_iter_mut()
+                .zip(g.torque.par_iter_mut().zip(g.sum_fn.par_iter_mut()))
+                .enumerate()
+                .with_min_len(MIN_LEN)
+                .for_each(add);
+        } else {
+            g.force.iter_mut().zip(g.torque.iter_mut().zip(g.sum_fn.iter_mut())).enumerate().for_each(add);
+        }
     }
 
     fn wall_and_body_forces(&mut self, c: &LawConsts) {
