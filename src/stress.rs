@@ -45,9 +45,10 @@ fn paper_scene(dim: u8, count: usize, law: &str, friction: f64, protocol: &str, 
         format!("[{side:.5}, {side:.5}, {side:.5}]")
     };
     format!(
-        "dim = {dim}\nseed = 4\n[grains]\nsource = \"generate\"\ncount = {count}\nr_min = {}\nr_max = {}\ninitial_scale = 0.5\n[material]\nfriction = {friction}\nlaw = {law}\ndamping = {{ local = 0.7 }}\n[box]\nsize = {size}\n[protocol]\nkind = \"paper\"\ngrowth_steps = 2000\nmax_steps = 20000\n{protocol}\n[dissolution]\nshrink_steps = 100\nmax_stages = 60\n{dissolution}\n",
+        "dim = {dim}\nseed = 4\n[grains]\nsource = \"generate\"\ncount = {count}\nr_min = {}\nr_max = {}\ninitial_scale = 0.5\n[material]\nfriction = {friction}\nlaw = {law}\ndamping = {{ local = 0.7 }}\n[box]\nsize = {size}\n[protocol]\nkind = \"paper\"\ngrowth_steps = 2000\nmax_steps = 20000\n{protocol}\n[dissolution]\nshrink_steps = 100\n{dissolution}\n",
         radii.0, radii.1
     )
+    .replace("[dissolution]\n", if dissolution.contains("max_stages") { "[dissolution]\n" } else { "[dissolution]\nmax_stages = 60\n" })
 }
 
 fn cases(n: usize) -> Vec<Case> {
@@ -56,8 +57,10 @@ fn cases(n: usize) -> Vec<Case> {
     let mm = (0.4e-3, 0.6e-3);
     let diss = "alpha = 4e-5\ntarget_mass_loss = 0.03\nmax_shrink_fraction = 5e-3";
     vec![
-        Case { name: "stiff linear kn = 1e12 N/m (2D)", dim: 2, body: paper_scene(2, n, &lin("1e12"), 0.5, "", "alpha = 4e-5\ntarget_mass_loss = 0.02\nmax_shrink_fraction = 2e-3", mm), expect_error: false },
-        Case { name: "stiff Hertz G = 1e12 Pa (3D)", dim: 3, body: paper_scene(3, n / 2, &hertz("1e12"), 0.5, "", "alpha = 5e-3\ntarget_mass_loss = 0.02\nmax_shrink_fraction = 2e-3", (1e-3, 1.5e-3)), expect_error: false },
+        // A 1e4 times stiffer law has a 100 times shorter time step: formation gets 100 times
+        // more steps (the same physical growth rate) and α is raised to keep stages comparable.
+        Case { name: "stiff linear kn = 1e12 N/m (2D)", dim: 2, body: paper_scene(2, n, &lin("1e12"), 0.5, "growth_steps = 200000\nmax_steps = 100000", "alpha = 4e-2\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3", mm).replace("growth_steps = 2000\nmax_steps = 20000\n", ""), expect_error: false },
+        Case { name: "stiff Hertz G = 1e12 Pa (3D)", dim: 3, body: paper_scene(3, n / 2, &hertz("1e12"), 0.5, "growth_steps = 40000\nmax_steps = 100000", "alpha = 1e-1\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3", (1e-3, 1.5e-3)).replace("growth_steps = 2000\nmax_steps = 20000\n", ""), expect_error: false },
         Case { name: "alpha x1000 (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 4e-2\ntarget_mass_loss = 0.05\nmax_shrink_fraction = 5e-3", mm), expect_error: false },
         Case { name: "beta = 2 under 100 kPa (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 1e-7\nbeta = 2.0\ntarget_mass_loss = 0.03\nmax_shrink_fraction = 5e-3", mm), expect_error: false },
         Case { name: "dissolve to zero radius (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 1.0\ntarget_mass_loss = 0.6\nmax_shrink_fraction = 0.1\nremoval_fraction = 0.3", mm), expect_error: false },

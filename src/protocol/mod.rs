@@ -116,6 +116,7 @@ pub struct Protocol<D: Dim> {
     growing: bool,
     growth_paused: bool,
     growth_done_steps: u64,
+    paused_steps: u64,
     phase_steps: u64,
     shrink_left: u64,
     growth: Vec<f64>,
@@ -163,6 +164,7 @@ impl<D: Dim> Protocol<D> {
             growing: false,
             growth_paused: false,
             growth_done_steps: 0,
+            paused_steps: 0,
             phase_steps: 0,
             shrink_left: 0,
             growth: Vec::new(),
@@ -304,18 +306,23 @@ impl<D: Dim> Protocol<D> {
                 // then never stores more elastic energy than compaction will, whatever the
                 // stiffness (a stiff law has a small time step, so growth per step would
                 // otherwise outrun the packing's relaxation).
+                // Pauses are capped at `growth_steps` steps in all, so growth into a jammed
+                // state (a box sized near the jamming density) still finishes.
                 if self.growing {
                     if self.phase_steps % 10 == 0 {
-                        self.growth_paused = self.world.max_contact_force() > self.growth_force_limit(&pp);
+                        self.growth_paused = self.paused_steps < pp.growth_steps
+                            && self.world.max_contact_force() > self.growth_force_limit(&pp);
                     }
-                    if !self.growth_paused || self.phase_steps >= 20 * pp.growth_steps.max(1) {
+                    if self.growth_paused {
+                        self.paused_steps += 1;
+                    } else {
                         self.grow();
                     }
                 }
                 self.world.step();
                 self.phase_steps += 1;
                 let relaxed = !self.growing && self.phase_steps % CHECK_EVERY == 0 && self.balanced();
-                if relaxed || self.phase_steps >= 20 * pp.growth_steps.max(1) + pp.max_steps {
+                if relaxed || self.phase_steps >= 2 * pp.growth_steps.max(1) + pp.max_steps {
                     self.note_cap("formation", relaxed);
                     self.begin_settling();
                     return Progress::PhaseChanged;

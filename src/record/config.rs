@@ -46,7 +46,8 @@ pub struct RecordConfig {
     pub strain_range: f64,
     /// Log displacement arrows since dissolution began (`/world/displacement`).
     pub displacement: bool,
-    /// Factor applied to the displacement arrows' length (1 = true length; > 0).
+    /// Factor applied to the displacement arrows' length (1 = true length; > 0). The default,
+    /// 0.25, keeps the strain map readable under the arrows (at most ~400, evenly sampled).
     pub displacement_scale: f64,
     /// Log histograms (`/hist/*`: grain sizes, contact forces).
     pub histograms: bool,
@@ -69,7 +70,7 @@ impl Default for RecordConfig {
             strain_cells: 100,
             strain_range: 0.2,
             displacement: true,
-            displacement_scale: 1.0,
+            displacement_scale: 0.25,
             histograms: true,
             fabric: true,
             circles: true,

@@ -339,18 +339,24 @@ pub(super) fn log_displacement<D: Dim>(
         )));
     }
     let k = cfg.displacement_scale;
-    let vectors = pos.iter().zip(ref_pos).map(|(&p, &r)| (p - r) * k);
-    let width = Radius::new_ui_points(0.75);
+    // At most about MAX_ARROWS arrows: every stride-th grain (slots are spatially sorted, so the
+    // sample covers the sample evenly) keeps the strain map readable under them.
+    const MAX_ARROWS: usize = 400;
+    let stride = pos.len().div_ceil(MAX_ARROWS).max(1);
+    let picked: Vec<usize> = (0..pos.len()).step_by(stride).collect();
+    let vectors = picked.iter().map(|&g| (pos[g] - ref_pos[g]) * k);
+    let origins = picked.iter().map(|&g| ref_pos[g]);
+    let width = Radius::new_ui_points(1.0);
     if D::DIM == 2 {
         let arch = rerun::Arrows2D::from_vectors(vectors.map(p2::<D>))
-            .with_origins(ref_pos.iter().map(|&r| p2::<D>(r)))
+            .with_origins(origins.map(p2::<D>))
             .with_radii([width])
             .with_colors([ARROW_COLOR])
             .with_draw_order(ORDER_ARROWS);
         rec.log(paths::DISPLACEMENT, &arch)?;
     } else {
         let arch = rerun::Arrows3D::from_vectors(vectors.map(p3::<D>))
-            .with_origins(ref_pos.iter().map(|&r| p3::<D>(r)))
+            .with_origins(origins.map(p3::<D>))
             .with_radii([width])
             .with_colors([ARROW_COLOR]);
         rec.log(paths::DISPLACEMENT, &arch)?;
