@@ -117,6 +117,7 @@ pub struct Protocol<D: Dim> {
     growth_paused: bool,
     growth_done_steps: u64,
     paused_steps: u64,
+    growth_end: Option<u64>,
     phase_steps: u64,
     shrink_left: u64,
     growth: Vec<f64>,
@@ -165,6 +166,7 @@ impl<D: Dim> Protocol<D> {
             growth_paused: false,
             growth_done_steps: 0,
             paused_steps: 0,
+            growth_end: None,
             phase_steps: 0,
             shrink_left: 0,
             growth: Vec::new(),
@@ -321,7 +323,16 @@ impl<D: Dim> Protocol<D> {
                 }
                 self.world.step();
                 self.phase_steps += 1;
-                let relaxed = !self.growing && self.phase_steps % CHECK_EVERY == 0 && self.balanced();
+                // After growth, a short relaxation: a loose packing is a frictionless gas whose
+                // grains never come to rest without gravity (local damping acts on forces), so
+                // the paper's next step — friction and gravity on — follows after at most
+                // growth_steps/10 steps, or as soon as a jammed packing is in equilibrium.
+                if !self.growing && self.growth_end.is_none() {
+                    self.growth_end = Some(self.phase_steps);
+                }
+                let after = self.growth_end.map_or(0, |e| self.phase_steps - e);
+                let relaxed = !self.growing
+                    && (after >= (pp.growth_steps / 10).max(CHECK_EVERY) || (self.phase_steps % CHECK_EVERY == 0 && self.balanced()));
                 if relaxed || self.phase_steps >= 2 * pp.growth_steps.max(1) + pp.max_steps {
                     self.note_cap("formation", relaxed);
                     self.begin_settling();
