@@ -63,7 +63,11 @@ pub fn bench(scene: &Scene, opts: &BenchOptions) -> Result<BenchResult> {
     })
 }
 
-fn bench_dim<D: Dim>(scene: &Scene, rows: Option<&[[f64; 4]]>, opts: &BenchOptions) -> Result<BenchResult> {
+fn bench_dim<D: Dim>(
+    scene: &Scene,
+    rows: Option<&[[f64; 4]]>,
+    opts: &BenchOptions,
+) -> Result<BenchResult> {
     let mut world = build_world::<D>(scene, rows)?;
     world.parallel = opts.threads > 1;
     for _ in 0..opts.relax {

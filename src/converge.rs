@@ -112,16 +112,37 @@ impl Ladder {
     /// `seed+1` (this ladder's reference and other choices kept).
     #[must_use]
     pub fn quick(&self) -> Self {
-        Self { alpha: vec![1.0], tolerance: vec![3.0], fraction: vec![1.0], seeds: 1, ..self.clone() }
+        Self {
+            alpha: vec![1.0],
+            tolerance: vec![3.0],
+            fraction: vec![1.0],
+            seeds: 1,
+            ..self.clone()
+        }
     }
 
     fn validate(&self) -> Result<()> {
-        let factors = [self.reference_alpha, self.reference_tolerance, self.reference_fraction];
-        let all = factors.iter().chain(&self.alpha).chain(&self.tolerance).chain(&self.fraction);
+        let factors = [
+            self.reference_alpha,
+            self.reference_tolerance,
+            self.reference_fraction,
+        ];
+        let all = factors
+            .iter()
+            .chain(&self.alpha)
+            .chain(&self.tolerance)
+            .chain(&self.fraction);
         for &f in all.chain([self.fraction_cap_linear, self.fraction_cap_hertz].iter()) {
-            ensure!(f.is_finite() && f > 0.0, "every ladder factor must be a positive number, got {f}");
+            ensure!(
+                f.is_finite() && f > 0.0,
+                "every ladder factor must be a positive number, got {f}"
+            );
         }
-        ensure!(self.grid_points >= 2, "the mass-loss grid needs at least 2 points, got {}", self.grid_points);
+        ensure!(
+            self.grid_points >= 2,
+            "the mass-loss grid needs at least 2 points, got {}",
+            self.grid_points
+        );
         Ok(())
     }
 }
@@ -228,14 +249,26 @@ impl Base {
     /// Read the values from a validated scene; the study needs the paper protocol and α > 0.
     pub fn of(scene: &Scene) -> Result<Self> {
         let Some(p) = scene.paper() else {
-            bail!("{}: a convergence study needs the paper protocol (protocol.kind = \"paper\"), not a free run", scene.origin)
+            bail!(
+                "{}: a convergence study needs the paper protocol (protocol.kind = \"paper\"), not a free run",
+                scene.origin
+            )
         };
         let f = &scene.file;
         let alpha = f.dissolution.alpha;
-        ensure!(alpha > 0.0, "{}: dissolution.alpha is {alpha}: a convergence study needs dissolution (α > 0)", scene.origin);
+        ensure!(
+            alpha > 0.0,
+            "{}: dissolution.alpha is {alpha}: a convergence study needs dissolution (α > 0)",
+            scene.origin
+        );
         let (time_step, fixed_dt) = match f.time.dt {
             Some(dt) => (dt, true),
-            None => (f.time.fraction.unwrap_or_else(|| default_fraction(&f.material.law)), false),
+            None => (
+                f.time
+                    .fraction
+                    .unwrap_or_else(|| default_fraction(&f.material.law)),
+                false,
+            ),
         };
         Ok(Self {
             alpha,
@@ -268,53 +301,147 @@ pub fn plan_ladder(base: &Base, ladder: &Ladder) -> Result<(Vec<Setting>, Vec<St
     } else {
         ladder.fraction_cap_linear
     };
-    let inertial = |f: f64| if ladder.scale_inertial_limit { base.inertial_limit * f } else { base.inertial_limit };
+    let inertial = |f: f64| {
+        if ladder.scale_inertial_limit {
+            base.inertial_limit * f
+        } else {
+            base.inertial_limit
+        }
+    };
     let r_alpha = base.alpha * ladder.reference_alpha;
     let r_tol = base.tolerance * ladder.reference_tolerance;
     let r_inertial = inertial(ladder.reference_tolerance);
     let r_ts = (base.time_step * ladder.reference_fraction).min(cap);
-    let make = |name: String, factor, alpha: f64, tolerance: f64, inertial_limit: f64, time_step: f64, seed: u64| {
+    let make = |name: String,
+                factor,
+                alpha: f64,
+                tolerance: f64,
+                inertial_limit: f64,
+                time_step: f64,
+                seed: u64| {
         let dt_ratio = base.time_step / time_step;
-        let stage_ratio = base.alpha / alpha * if ladder.keep_physical_time { 1.0 } else { dt_ratio };
-        let step_key = if base.fixed_dt { "time.dt" } else { "time.fraction" };
+        let stage_ratio = base.alpha / alpha
+            * if ladder.keep_physical_time {
+                1.0
+            } else {
+                dt_ratio
+            };
+        let step_key = if base.fixed_dt {
+            "time.dt"
+        } else {
+            "time.fraction"
+        };
         let mut sets = vec![
             format!("dissolution.alpha={alpha:?}"),
             format!("protocol.tolerance={tolerance:?}"),
             format!("protocol.inertial_limit={inertial_limit:?}"),
             format!("{step_key}={time_step:?}"),
             format!("seed={seed}"),
-            format!("dissolution.max_stages={}", base.max_stages.max(scale_steps(base.max_stages, stage_ratio))),
+            format!(
+                "dissolution.max_stages={}",
+                base.max_stages
+                    .max(scale_steps(base.max_stages, stage_ratio))
+            ),
         ];
         if ladder.keep_physical_time {
-            sets.push(format!("dissolution.shrink_steps={}", scale_steps(base.shrink_steps, dt_ratio)));
-            sets.push(format!("protocol.growth_steps={}", scale_steps(base.growth_steps, dt_ratio)));
-            sets.push(format!("protocol.max_steps={}", scale_steps(base.max_steps, dt_ratio)));
+            sets.push(format!(
+                "dissolution.shrink_steps={}",
+                scale_steps(base.shrink_steps, dt_ratio)
+            ));
+            sets.push(format!(
+                "protocol.growth_steps={}",
+                scale_steps(base.growth_steps, dt_ratio)
+            ));
+            sets.push(format!(
+                "protocol.max_steps={}",
+                scale_steps(base.max_steps, dt_ratio)
+            ));
         }
-        Setting { name, factor, alpha, tolerance, inertial_limit, time_step, seed, sets }
+        Setting {
+            name,
+            factor,
+            alpha,
+            tolerance,
+            inertial_limit,
+            time_step,
+            seed,
+            sets,
+        }
     };
     let mut notes = Vec::new();
-    let mut all = vec![make("reference".into(), Factor::Reference, r_alpha, r_tol, r_inertial, r_ts, base.seed)];
+    let mut all = vec![make(
+        "reference".into(),
+        Factor::Reference,
+        r_alpha,
+        r_tol,
+        r_inertial,
+        r_ts,
+        base.seed,
+    )];
     for &f in &ladder.alpha {
-        all.push(make(format!("alpha_x{f}"), Factor::Alpha, base.alpha * f, r_tol, r_inertial, r_ts, base.seed));
+        all.push(make(
+            format!("alpha_x{f}"),
+            Factor::Alpha,
+            base.alpha * f,
+            r_tol,
+            r_inertial,
+            r_ts,
+            base.seed,
+        ));
     }
     for &f in &ladder.tolerance {
-        all.push(make(format!("tol_x{f}"), Factor::Tolerance, r_alpha, base.tolerance * f, inertial(f), r_ts, base.seed));
+        all.push(make(
+            format!("tol_x{f}"),
+            Factor::Tolerance,
+            r_alpha,
+            base.tolerance * f,
+            inertial(f),
+            r_ts,
+            base.seed,
+        ));
     }
     for &f in &ladder.fraction {
         let wanted = base.time_step * f;
         if wanted > cap {
-            notes.push(format!("dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"));
+            notes.push(format!(
+                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
+            ));
         }
-        all.push(make(format!("dt_x{f}"), Factor::TimeStep, r_alpha, r_tol, r_inertial, wanted.min(cap), base.seed));
+        all.push(make(
+            format!("dt_x{f}"),
+            Factor::TimeStep,
+            r_alpha,
+            r_tol,
+            r_inertial,
+            wanted.min(cap),
+            base.seed,
+        ));
     }
     for k in 1..=ladder.seeds {
-        let seed = base.seed.checked_add(k).context("the scene's seed is too large to add the seed rows to")?;
-        all.push(make(format!("seed+{k}"), Factor::Seed, r_alpha, r_tol, r_inertial, r_ts, seed));
+        let seed = base
+            .seed
+            .checked_add(k)
+            .context("the scene's seed is too large to add the seed rows to")?;
+        all.push(make(
+            format!("seed+{k}"),
+            Factor::Seed,
+            r_alpha,
+            r_tol,
+            r_inertial,
+            r_ts,
+            seed,
+        ));
     }
     let mut settings: Vec<Setting> = Vec::new();
     for s in all {
-        if let Some(same) = settings.iter().find(|o| o.sets == s.sets || o.name == s.name) {
-            notes.push(format!("{} is dropped: it runs the same as {}", s.name, same.name));
+        if let Some(same) = settings
+            .iter()
+            .find(|o| o.sets == s.sets || o.name == s.name)
+        {
+            notes.push(format!(
+                "{} is dropped: it runs the same as {}",
+                s.name, same.name
+            ));
         } else {
             settings.push(s);
         }
@@ -341,7 +468,13 @@ impl RunFiles {
     /// The files of setting `name` in `dir`.
     pub fn new(dir: &Path, name: &str) -> Self {
         let f = |ext: &str| dir.join(format!("{name}.{ext}"));
-        Self { rrd: f("rrd"), metrics: f("metrics.csv"), summary: f("summary.json"), log: f("log"), cmd: f("cmd") }
+        Self {
+            rrd: f("rrd"),
+            metrics: f("metrics.csv"),
+            summary: f("summary.json"),
+            log: f("log"),
+            cmd: f("cmd"),
+        }
     }
 }
 
@@ -376,37 +509,63 @@ pub struct Plan {
 }
 
 fn shell_quote(s: &str) -> String {
-    let plain = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "_-./=+:,@%".contains(c));
-    if plain { s.to_owned() } else { format!("'{}'", s.replace('\'', r"'\''")) }
+    let plain = !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-./=+:,@%".contains(c));
+    if plain {
+        s.to_owned()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
 }
 
 fn command_line(args: &[String]) -> String {
-    args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" ")
+    args.iter()
+        .map(|a| shell_quote(a))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Plan a study: validate every setting's scene, write `DIR/commands.txt` (one shell command
 /// per run) and each setting's `.cmd`, and decide which runs `reuse` can skip.
 pub fn plan(scene_path: &Path, opts: &ConvergeOptions) -> Result<Plan> {
-    let scene = Scene::load(scene_path, &opts.sets).with_context(|| format!("cannot load the scene {}", scene_path.display()))?;
+    let scene = Scene::load(scene_path, &opts.sets)
+        .with_context(|| format!("cannot load the scene {}", scene_path.display()))?;
     let base = Base::of(&scene)?;
-    let ladder = if opts.quick { opts.ladder.quick() } else { opts.ladder.clone() };
+    let ladder = if opts.quick {
+        opts.ladder.quick()
+    } else {
+        opts.ladder.clone()
+    };
     let (settings, notes) = plan_ladder(&base, &ladder)?;
     let dir = &opts.out;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the output folder {}", dir.display()))?;
-    let dir = std::path::absolute(dir).with_context(|| format!("cannot resolve {}", dir.display()))?;
-    let scene_abs = std::path::absolute(scene_path).with_context(|| format!("cannot resolve {}", scene_path.display()))?;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
+    let dir =
+        std::path::absolute(dir).with_context(|| format!("cannot resolve {}", dir.display()))?;
+    let scene_abs = std::path::absolute(scene_path)
+        .with_context(|| format!("cannot resolve {}", scene_path.display()))?;
     let exe = match &opts.exe {
         Some(p) => p.clone(),
-        None => std::env::current_exe().context("cannot find the psdem executable to start the runs with")?,
+        None => std::env::current_exe()
+            .context("cannot find the psdem executable to start the runs with")?,
     };
     let mut runs = Vec::new();
-    let mut commands = format!("# psdem converge {}: one run per line, each independent\n", scene_abs.display());
+    let mut commands = format!(
+        "# psdem converge {}: one run per line, each independent\n",
+        scene_abs.display()
+    );
     for setting in settings {
         let files = RunFiles::new(&dir, &setting.name);
-        let mut args: Vec<String> = ["run", &scene_abs.display().to_string(), "--out", &files.rrd.display().to_string()]
-            .into_iter()
-            .map(str::to_owned)
-            .collect();
+        let mut args: Vec<String> = [
+            "run",
+            &scene_abs.display().to_string(),
+            "--out",
+            &files.rrd.display().to_string(),
+        ]
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
         args.extend(["--no-record", "--quiet", "--threads", "1"].map(str::to_owned));
         let all_sets: Vec<String> = opts.sets.iter().chain(&setting.sets).cloned().collect();
         for s in &all_sets {
@@ -415,18 +574,38 @@ pub fn plan(scene_path: &Path, opts: &ConvergeOptions) -> Result<Plan> {
         }
         let run_scene = Scene::load(&scene_abs, &all_sets)
             .with_context(|| format!("setting `{}` does not make a valid scene", setting.name))?;
-        let checkpoint = run_scene.paper().is_some().then(|| checkpoint_path(&run_scene));
+        let checkpoint = run_scene
+            .paper()
+            .is_some()
+            .then(|| checkpoint_path(&run_scene));
         let cmd = format!("{}\n", command_line(&args));
         let reuse = opts.reuse && reusable(&files, &cmd);
         if std::fs::read_to_string(&files.cmd).ok().as_deref() != Some(cmd.as_str()) {
-            std::fs::write(&files.cmd, &cmd).with_context(|| format!("cannot write {}", files.cmd.display()))?;
+            std::fs::write(&files.cmd, &cmd)
+                .with_context(|| format!("cannot write {}", files.cmd.display()))?;
         }
-        commands.push_str(&format!("{} {}", shell_quote(&exe.display().to_string()), cmd));
-        runs.push(PlannedRun { setting, args, files, checkpoint, reuse });
+        commands.push_str(&format!(
+            "{} {}",
+            shell_quote(&exe.display().to_string()),
+            cmd
+        ));
+        runs.push(PlannedRun {
+            setting,
+            args,
+            files,
+            checkpoint,
+            reuse,
+        });
     }
     let list = dir.join("commands.txt");
     std::fs::write(&list, commands).with_context(|| format!("cannot write {}", list.display()))?;
-    Ok(Plan { scene: scene.name, exe, runs, notes, grid_points: ladder.grid_points })
+    Ok(Plan {
+        scene: scene.name,
+        exe,
+        runs,
+        notes,
+        grid_points: ladder.grid_points,
+    })
 }
 
 fn modified(p: &Path) -> Option<std::time::SystemTime> {
@@ -443,8 +622,12 @@ fn reusable(files: &RunFiles, cmd: &str) -> bool {
         (Some(c), Some(s)) if s >= c => {}
         _ => return false,
     }
-    let Ok(text) = std::fs::read_to_string(&files.summary) else { return false };
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { return false };
+    let Ok(text) = std::fs::read_to_string(&files.summary) else {
+        return false;
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return false;
+    };
     v.get("interrupted").and_then(serde_json::Value::as_bool) == Some(false)
 }
 
@@ -452,16 +635,28 @@ fn reusable(files: &RunFiles, cmd: &str) -> bool {
 /// its setting with the tail of its output, and the finished runs' files stay in DIR.
 pub fn converge(scene_path: &Path, opts: &ConvergeOptions) -> Result<ConvergeReport> {
     let plan = plan(scene_path, opts)?;
-    let jobs = if opts.jobs > 0 { opts.jobs } else { std::thread::available_parallelism().map_or(1, |n| n.get()) };
+    let jobs = if opts.jobs > 0 {
+        opts.jobs
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    };
     run_all(&plan, jobs, opts.quiet)?;
     let mut settings = Vec::new();
     let mut runs = Vec::new();
     for r in &plan.runs {
         let read = |p: &Path| {
-            std::fs::read_to_string(p).with_context(|| format!("setting `{}`: cannot read {}", r.setting.name, p.display()))
+            std::fs::read_to_string(p).with_context(|| {
+                format!("setting `{}`: cannot read {}", r.setting.name, p.display())
+            })
         };
-        let mut data = parse_run(&read(&r.files.metrics)?, &read(&r.files.summary)?)
-            .with_context(|| format!("setting `{}`: cannot use its outputs {}", r.setting.name, r.files.metrics.display()))?;
+        let mut data =
+            parse_run(&read(&r.files.metrics)?, &read(&r.files.summary)?).with_context(|| {
+                format!(
+                    "setting `{}`: cannot use its outputs {}",
+                    r.setting.name,
+                    r.files.metrics.display()
+                )
+            })?;
         data.reused = r.reuse;
         settings.push(r.setting.clone());
         runs.push(data);
@@ -473,7 +668,10 @@ pub fn converge(scene_path: &Path, opts: &ConvergeOptions) -> Result<ConvergeRep
     report.notes = notes;
     let reused = plan.runs.iter().filter(|r| r.reuse).count();
     if reused > 0 {
-        report.notes.push(format!("{reused} run(s) read from earlier outputs in {}", report.dir.display()));
+        report.notes.push(format!(
+            "{reused} run(s) read from earlier outputs in {}",
+            report.dir.display()
+        ));
     }
     write_outputs(&report)?;
     Ok(report)
@@ -486,7 +684,11 @@ fn log_tail(path: &Path, lines: usize) -> String {
             if v.is_empty() {
                 "    (no output)".into()
             } else {
-                v[v.len().saturating_sub(lines)..].iter().map(|l| format!("    {l}")).collect::<Vec<_>>().join("\n")
+                v[v.len().saturating_sub(lines)..]
+                    .iter()
+                    .map(|l| format!("    {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
             }
         }
         Err(e) => format!("    (cannot read {}: {e})", path.display()),
@@ -495,8 +697,11 @@ fn log_tail(path: &Path, lines: usize) -> String {
 
 fn spawn(exe: &Path, run: &PlannedRun) -> Result<Child> {
     let name = &run.setting.name;
-    let log = std::fs::File::create(&run.files.log).with_context(|| format!("setting `{name}`: cannot write {}", run.files.log.display()))?;
-    let err = log.try_clone().with_context(|| format!("setting `{name}`: cannot share {}", run.files.log.display()))?;
+    let log = std::fs::File::create(&run.files.log)
+        .with_context(|| format!("setting `{name}`: cannot write {}", run.files.log.display()))?;
+    let err = log
+        .try_clone()
+        .with_context(|| format!("setting `{name}`: cannot share {}", run.files.log.display()))?;
     Command::new(exe)
         .args(&run.args)
         .stdin(Stdio::null())
@@ -521,7 +726,10 @@ fn schedule_order(runs: &[PlannedRun]) -> Vec<usize> {
 /// with one started earlier waits until that checkpoint exists or that run has ended.
 fn run_all(plan: &Plan, jobs: usize, quiet: bool) -> Result<()> {
     let runs = &plan.runs;
-    let mut pending: Vec<usize> = schedule_order(runs).into_iter().filter(|&i| !runs[i].reuse).collect();
+    let mut pending: Vec<usize> = schedule_order(runs)
+        .into_iter()
+        .filter(|&i| !runs[i].reuse)
+        .collect();
     let total = pending.len();
     let jobs = jobs.clamp(1, total.max(1));
     let mut ended: Vec<bool> = runs.iter().map(|r| r.reuse).collect();
@@ -542,7 +750,9 @@ fn run_all(plan: &Plan, jobs: usize, quiet: bool) -> Result<()> {
             "converge: {total} run(s) of {} ({} reused), {jobs} at a time; output of each in {}/<setting>.log",
             runs.len(),
             runs.len() - total,
-            runs.first().and_then(|r| r.files.log.parent()).map_or_else(String::new, |d| d.display().to_string())
+            runs.first()
+                .and_then(|r| r.files.log.parent())
+                .map_or_else(String::new, |d| d.display().to_string())
         );
     }
     let mut running: Vec<(usize, Child, Instant)> = Vec::new();
@@ -589,7 +799,10 @@ fn run_all(plan: &Plan, jobs: usize, quiet: bool) -> Result<()> {
             skipped.extend(pending.drain(..).map(|i| runs[i].setting.name.clone()));
         }
         while running.len() < jobs && !pending.is_empty() && failures.is_empty() {
-            let pick = pending.iter().position(|&i| ready(i, &ended)).or(running.is_empty().then_some(0));
+            let pick = pending
+                .iter()
+                .position(|&i| ready(i, &ended))
+                .or(running.is_empty().then_some(0));
             let Some(p) = pick else { break };
             let i = pending.remove(p);
             match spawn(&plan.exe, &runs[i]) {
@@ -605,15 +818,25 @@ fn run_all(plan: &Plan, jobs: usize, quiet: bool) -> Result<()> {
         }
         if !failures.is_empty() && !quiet && !running.is_empty() && !told_waiting {
             told_waiting = true;
-            eprintln!("converge: a run failed; waiting for the {} running one(s) to finish", running.len());
+            eprintln!(
+                "converge: a run failed; waiting for the {} running one(s) to finish",
+                running.len()
+            );
         }
         std::thread::sleep(Duration::from_millis(100));
     }
     if failures.is_empty() {
         return Ok(());
     }
-    let dir = runs.first().and_then(|r| r.files.log.parent()).map_or_else(String::new, |d| d.display().to_string());
-    let not_started = if skipped.is_empty() { String::new() } else { format!("\nnot started: {}", skipped.join(", ")) };
+    let dir = runs
+        .first()
+        .and_then(|r| r.files.log.parent())
+        .map_or_else(String::new, |d| d.display().to_string());
+    let not_started = if skipped.is_empty() {
+        String::new()
+    } else {
+        format!("\nnot started: {}", skipped.join(", "))
+    };
     bail!(
         "{} of {} run(s) failed; the finished runs' files stay in {dir} (reuse skips them next time):\n{}{not_started}",
         failures.len(),
@@ -652,7 +875,11 @@ pub struct RunData {
 impl RunData {
     /// Largest mass loss reached.
     pub fn mass_loss_final(&self) -> f64 {
-        self.mass_loss.iter().copied().filter(|m| m.is_finite()).fold(f64::NAN, f64::max)
+        self.mass_loss
+            .iter()
+            .copied()
+            .filter(|m| m.is_finite())
+            .fold(f64::NAN, f64::max)
     }
 }
 
@@ -663,26 +890,62 @@ fn num_field(s: &str) -> f64 {
 /// Parse a run's `metrics.csv` (columns found by header name) and `summary.json`.
 pub fn parse_run(metrics_csv: &str, summary_json: &str) -> Result<RunData> {
     let mut lines = metrics_csv.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<&str> = lines.next().context("the metrics file is empty")?.split(',').map(str::trim).collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("the metrics file has no `{name}` column"));
-    let cols = [col("mass_loss")?, col("k0")?, col("porosity")?, col("settlement")?, col("wall_time_s")?, col("steps")?, col("grains")?];
+    let header: Vec<&str> = lines
+        .next()
+        .context("the metrics file is empty")?
+        .split(',')
+        .map(str::trim)
+        .collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("the metrics file has no `{name}` column"))
+    };
+    let cols = [
+        col("mass_loss")?,
+        col("k0")?,
+        col("porosity")?,
+        col("settlement")?,
+        col("wall_time_s")?,
+        col("steps")?,
+        col("grains")?,
+    ];
     let mut rows: Vec<[f64; 7]> = Vec::new();
     for (n, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
-        ensure!(fields.len() >= header.len(), "metrics line {} has {} fields, the header {}", n + 2, fields.len(), header.len());
+        ensure!(
+            fields.len() >= header.len(),
+            "metrics line {} has {} fields, the header {}",
+            n + 2,
+            fields.len(),
+            header.len()
+        );
         rows.push(cols.map(|c| num_field(fields[c])));
     }
-    ensure!(!rows.is_empty(), "the metrics file has no stages (did the run reach dissolution?)");
+    ensure!(
+        !rows.is_empty(),
+        "the metrics file has no stages (did the run reach dissolution?)"
+    );
     let (first, last) = (rows[0], rows[rows.len() - 1]);
     let grains = if first[6].is_finite() { first[6] } else { 0.0 };
     let steps = |v: f64| if v.is_finite() && v > 0.0 { v } else { 0.0 };
-    let summary: serde_json::Value = serde_json::from_str(summary_json).context("the summary is not valid JSON")?;
-    if summary.get("interrupted").and_then(serde_json::Value::as_bool) == Some(true) {
+    let summary: serde_json::Value =
+        serde_json::from_str(summary_json).context("the summary is not valid JSON")?;
+    if summary
+        .get("interrupted")
+        .and_then(serde_json::Value::as_bool)
+        == Some(true)
+    {
         bail!("the run was interrupted before it finished");
     }
     let get = |k: &str| summary.get(k).and_then(serde_json::Value::as_f64);
     let band = &summary["shear_band"];
-    let band_angle_deg = if band["detected"].as_bool() == Some(true) { band["angle_deg"].as_f64().unwrap_or(f64::NAN) } else { f64::NAN };
+    let band_angle_deg = if band["detected"].as_bool() == Some(true) {
+        band["angle_deg"].as_f64().unwrap_or(f64::NAN)
+    } else {
+        f64::NAN
+    };
     let total_steps = get("steps").unwrap_or(last[5]);
     Ok(RunData {
         mass_loss: rows.iter().map(|r| r[0]).collect(),
@@ -701,7 +964,12 @@ pub fn parse_run(metrics_csv: &str, summary_json: &str) -> Result<RunData> {
 
 /// The points `(x, y)` with both finite, sorted by `x` (stable, so equal `x` keep file order).
 pub fn clean_curve(xs: &[f64], ys: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let mut pts: Vec<(f64, f64)> = xs.iter().zip(ys).map(|(&x, &y)| (x, y)).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    let mut pts: Vec<(f64, f64)> = xs
+        .iter()
+        .zip(ys)
+        .map(|(&x, &y)| (x, y))
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
     pts.sort_by(|a, b| a.0.total_cmp(&b.0));
     pts.into_iter().unzip()
 }
@@ -724,7 +992,15 @@ pub fn interpolate(xs: &[f64], ys: &[f64], q: f64) -> f64 {
 /// `points` mass losses evenly spaced from 0 to `end`, both included.
 pub fn mass_loss_grid(points: usize, end: f64) -> Vec<f64> {
     let n = points.max(2);
-    (0..n).map(|i| if i + 1 == n { end } else { end * (i as f64 / (n - 1) as f64) }).collect()
+    (0..n)
+        .map(|i| {
+            if i + 1 == n {
+                end
+            } else {
+                end * (i as f64 / (n - 1) as f64)
+            }
+        })
+        .collect()
 }
 
 /// A run's quantity `ys` (against `xs` = its mass loss) on `grid`.
@@ -740,8 +1016,19 @@ pub const ROUNDING: f64 = 1e-9;
 /// RMS and largest magnitude of `run − reference` over the points where both are finite
 /// (NaN, NaN when there are none); differences within [`ROUNDING`] count as 0.
 pub fn curve_errors(run: &[f64], reference: &[f64]) -> (f64, f64) {
-    let diff = |a: f64, b: f64| if (a - b).abs() <= ROUNDING * a.abs().max(b.abs()) { 0.0 } else { a - b };
-    let d: Vec<f64> = run.iter().zip(reference).map(|(&a, &b)| diff(a, b)).filter(|d| d.is_finite()).collect();
+    let diff = |a: f64, b: f64| {
+        if (a - b).abs() <= ROUNDING * a.abs().max(b.abs()) {
+            0.0
+        } else {
+            a - b
+        }
+    };
+    let d: Vec<f64> = run
+        .iter()
+        .zip(reference)
+        .map(|(&a, &b)| diff(a, b))
+        .filter(|d| d.is_finite())
+        .collect();
     if d.is_empty() {
         return (f64::NAN, f64::NAN);
     }
@@ -775,22 +1062,59 @@ pub struct ErrorSet {
 
 impl ErrorSet {
     fn fields(&self) -> [f64; 7] {
-        [self.k0_rms, self.k0_max, self.porosity_rms, self.porosity_max, self.settlement_rms, self.settlement_max, self.band_angle_deg]
+        [
+            self.k0_rms,
+            self.k0_max,
+            self.porosity_rms,
+            self.porosity_max,
+            self.settlement_rms,
+            self.settlement_max,
+            self.band_angle_deg,
+        ]
     }
 
     fn from_fields(f: [f64; 7]) -> Self {
-        let [k0_rms, k0_max, porosity_rms, porosity_max, settlement_rms, settlement_max, band_angle_deg] = f;
-        Self { k0_rms, k0_max, porosity_rms, porosity_max, settlement_rms, settlement_max, band_angle_deg }
+        let [
+            k0_rms,
+            k0_max,
+            porosity_rms,
+            porosity_max,
+            settlement_rms,
+            settlement_max,
+            band_angle_deg,
+        ] = f;
+        Self {
+            k0_rms,
+            k0_max,
+            porosity_rms,
+            porosity_max,
+            settlement_rms,
+            settlement_max,
+            band_angle_deg,
+        }
     }
 
     /// Errors of `run` against `reference` on `grid`.
     pub fn between(run: &RunData, reference: &RunData, grid: &[f64]) -> Self {
-        let err = |r: &[f64], f: &[f64]| curve_errors(&on_grid(&run.mass_loss, r, grid), &on_grid(&reference.mass_loss, f, grid));
+        let err = |r: &[f64], f: &[f64]| {
+            curve_errors(
+                &on_grid(&run.mass_loss, r, grid),
+                &on_grid(&reference.mass_loss, f, grid),
+            )
+        };
         let (k0_rms, k0_max) = err(&run.k0, &reference.k0);
         let (porosity_rms, porosity_max) = err(&run.porosity, &reference.porosity);
         let (settlement_rms, settlement_max) = err(&run.settlement, &reference.settlement);
         let band_angle_deg = band_error(run.band_angle_deg, reference.band_angle_deg);
-        Self { k0_rms, k0_max, porosity_rms, porosity_max, settlement_rms, settlement_max, band_angle_deg }
+        Self {
+            k0_rms,
+            k0_max,
+            porosity_rms,
+            porosity_max,
+            settlement_rms,
+            settlement_max,
+            band_angle_deg,
+        }
     }
 }
 
@@ -798,7 +1122,11 @@ impl ErrorSet {
 pub fn seed_scatter(seed_errors: &[ErrorSet]) -> ErrorSet {
     let mut out = [f64::NAN; 7];
     for (k, o) in out.iter_mut().enumerate() {
-        let v: Vec<f64> = seed_errors.iter().map(|e| e.fields()[k]).filter(|x| x.is_finite()).collect();
+        let v: Vec<f64> = seed_errors
+            .iter()
+            .map(|e| e.fields()[k])
+            .filter(|x| x.is_finite())
+            .collect();
         if !v.is_empty() {
             *o = (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
         }
@@ -809,7 +1137,11 @@ pub fn seed_scatter(seed_errors: &[ErrorSet]) -> ErrorSet {
 /// Whether `err` is within `scatter` for the RMS errors of K0, porosity and settlement, judged
 /// on those whose scatter is finite; `None` when none is.
 pub fn below_scatter(err: &ErrorSet, scatter: &ErrorSet) -> Option<bool> {
-    let pairs = [(err.k0_rms, scatter.k0_rms), (err.porosity_rms, scatter.porosity_rms), (err.settlement_rms, scatter.settlement_rms)];
+    let pairs = [
+        (err.k0_rms, scatter.k0_rms),
+        (err.porosity_rms, scatter.porosity_rms),
+        (err.settlement_rms, scatter.settlement_rms),
+    ];
     let judged: Vec<&(f64, f64)> = pairs.iter().filter(|(_, s)| s.is_finite()).collect();
     if judged.is_empty() {
         return None;
@@ -862,20 +1194,41 @@ impl ConvergeReport {
 pub fn cheapest(rows: &[ConvergeRow]) -> Option<usize> {
     rows.iter()
         .enumerate()
-        .filter(|(_, r)| r.setting.factor != Factor::Seed && r.below_scatter == Some(true) && r.run.wall_time_s.is_finite())
+        .filter(|(_, r)| {
+            r.setting.factor != Factor::Seed
+                && r.below_scatter == Some(true)
+                && r.run.wall_time_s.is_finite()
+        })
         .min_by(|a, b| a.1.run.wall_time_s.total_cmp(&b.1.run.wall_time_s))
         .map(|(i, _)| i)
 }
 
 /// Errors, seed scatter and the cheapest choice from the runs (`settings[i]` ran as `runs[i]`;
 /// the first [`Factor::Reference`] is the reference). Pure.
-pub fn analyse(scene: &str, settings: Vec<Setting>, runs: Vec<RunData>, grid_points: usize) -> Result<ConvergeReport> {
-    ensure!(settings.len() == runs.len(), "{} settings but {} runs", settings.len(), runs.len());
-    let r = settings.iter().position(|s| s.factor == Factor::Reference).context("the study has no reference run")?;
+pub fn analyse(
+    scene: &str,
+    settings: Vec<Setting>,
+    runs: Vec<RunData>,
+    grid_points: usize,
+) -> Result<ConvergeReport> {
+    ensure!(
+        settings.len() == runs.len(),
+        "{} settings but {} runs",
+        settings.len(),
+        runs.len()
+    );
+    let r = settings
+        .iter()
+        .position(|s| s.factor == Factor::Reference)
+        .context("the study has no reference run")?;
     let mut grid_end = f64::INFINITY;
     for (s, run) in settings.iter().zip(&runs) {
         let m = run.mass_loss_final();
-        ensure!(m > 0.0, "setting `{}` lost no mass (final ΔM/M0 = {m}), so it has no curve to compare", s.name);
+        ensure!(
+            m > 0.0,
+            "setting `{}` lost no mass (final ΔM/M0 = {m}), so it has no curve to compare",
+            s.name
+        );
         grid_end = grid_end.min(m);
     }
     let grid = mass_loss_grid(grid_points, grid_end);
@@ -895,7 +1248,11 @@ pub fn analyse(scene: &str, settings: Vec<Setting>, runs: Vec<RunData>, grid_poi
             ConvergeRow { setting, run, err, below_scatter: None }
         })
         .collect();
-    let seeds: Vec<ErrorSet> = rows.iter().filter(|r| r.setting.factor == Factor::Seed).map(|r| r.err).collect();
+    let seeds: Vec<ErrorSet> = rows
+        .iter()
+        .filter(|r| r.setting.factor == Factor::Seed)
+        .map(|r| r.err)
+        .collect();
     let scatter = seed_scatter(&seeds);
     for row in &mut rows {
         if row.setting.factor != Factor::Seed {
@@ -906,11 +1263,24 @@ pub fn analyse(scene: &str, settings: Vec<Setting>, runs: Vec<RunData>, grid_poi
         notes.push("no seed rows, so no seed scatter to judge the errors against".into());
     }
     let cheapest = cheapest(&rows);
-    Ok(ConvergeReport { scene: scene.to_owned(), dir: PathBuf::new(), grid_end, grid_points: grid.len(), rows, scatter, cheapest, notes })
+    Ok(ConvergeReport {
+        scene: scene.to_owned(),
+        dir: PathBuf::new(),
+        grid_end,
+        grid_points: grid.len(),
+        rows,
+        scatter,
+        cheapest,
+        notes,
+    })
 }
 
 fn csv_num(v: f64) -> String {
-    if v.is_finite() { format!("{v:.6e}") } else { "nan".into() }
+    if v.is_finite() {
+        format!("{v:.6e}")
+    } else {
+        "nan".into()
+    }
 }
 
 /// The columns of `converge.csv`, the required ones first.
@@ -924,11 +1294,23 @@ pub const CSV_HEADER: &str = concat!(
 pub fn csv_text(r: &ConvergeReport) -> String {
     let mut out = format!("{CSV_HEADER}\n");
     let errs = |e: &ErrorSet| {
-        [e.k0_rms, e.k0_max, e.porosity_rms, e.settlement_rms, e.band_angle_deg, e.porosity_max, e.settlement_max].map(csv_num).join(",")
+        [
+            e.k0_rms,
+            e.k0_max,
+            e.porosity_rms,
+            e.settlement_rms,
+            e.band_angle_deg,
+            e.porosity_max,
+            e.settlement_max,
+        ]
+        .map(csv_num)
+        .join(",")
     };
     for row in &r.rows {
         let (s, run) = (&row.setting, &row.run);
-        let below = row.below_scatter.map_or("nan".to_owned(), |b| b.to_string());
+        let below = row
+            .below_scatter
+            .map_or("nan".to_owned(), |b| b.to_string());
         out.push_str(&format!(
             "{},{:.3},{},{},{below},{},{:e},{:e},{:e},{:e},{},{},{},{:.3},{},{},{}\n",
             s.name,
@@ -949,13 +1331,20 @@ pub fn csv_text(r: &ConvergeReport) -> String {
             run.reused
         ));
     }
-    out.push_str(&format!("seed_scatter,nan,nan,{},nan,seed_scatter{}\n", errs(&r.scatter), ",nan".repeat(11)));
+    out.push_str(&format!(
+        "seed_scatter,nan,nan,{},nan,seed_scatter{}\n",
+        errs(&r.scatter),
+        ",nan".repeat(11)
+    ));
     out
 }
 
 /// The metric series of the plots: name, colour, and the RMS error they show.
-const SERIES: [(&str, &str, [u8; 4]); 3] =
-    [("k0", "#1f77b4", [31, 119, 180, 255]), ("porosity", "#ff7f0e", [255, 127, 14, 255]), ("settlement", "#2ca02c", [44, 160, 44, 255])];
+const SERIES: [(&str, &str, [u8; 4]); 3] = [
+    ("k0", "#1f77b4", [31, 119, 180, 255]),
+    ("porosity", "#ff7f0e", [255, 127, 14, 255]),
+    ("settlement", "#2ca02c", [44, 160, 44, 255]),
+];
 
 fn series_value(e: &ErrorSet, k: usize) -> f64 {
     [e.k0_rms, e.porosity_rms, e.settlement_rms][k]
@@ -978,7 +1367,11 @@ impl LogAxis {
     /// Whole decades around the positive finite `values`, with a margin so that no value sits
     /// on an edge (two decades around 1e-3–1e-2 if there are none).
     pub fn fit(values: impl IntoIterator<Item = f64>, px0: f64, px1: f64) -> Self {
-        let logs: Vec<f64> = values.into_iter().filter(|v| v.is_finite() && *v > 0.0).map(f64::log10).collect();
+        let logs: Vec<f64> = values
+            .into_iter()
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .map(f64::log10)
+            .collect();
         let (lo, hi) = if logs.is_empty() {
             (-3.0, -1.0)
         } else {
@@ -1001,11 +1394,18 @@ impl LogAxis {
 }
 
 fn decade_label(k: i32) -> String {
-    if (-3..=4).contains(&k) { format!("{}", 10f64.powi(k)) } else { format!("1e{k}") }
+    if (-3..=4).contains(&k) {
+        format!("{}", 10f64.powi(k))
+    } else {
+        format!("1e{k}")
+    }
 }
 
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// A titled SVG element: the title (a tooltip in browsers) on a group around it, which every
@@ -1019,8 +1419,20 @@ fn marker(k: usize, x: f64, y: f64, hollow: bool, colour: &str, title: &str) -> 
     let style = format!("fill=\"{fill}\" stroke=\"{colour}\" stroke-width=\"1.5\"");
     let shape = match k {
         0 => format!("<circle cx=\"{x:.1}\" cy=\"{y:.1}\" r=\"4.5\" {style}/>"),
-        1 => format!("<rect x=\"{:.1}\" y=\"{:.1}\" width=\"8\" height=\"8\" {style}/>", x - 4.0, y - 4.0),
-        _ => format!("<polygon points=\"{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" {style}/>", x, y - 5.0, x - 4.5, y + 4.0, x + 4.5, y + 4.0),
+        1 => format!(
+            "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"8\" height=\"8\" {style}/>",
+            x - 4.0,
+            y - 4.0
+        ),
+        _ => format!(
+            "<polygon points=\"{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" {style}/>",
+            x,
+            y - 5.0,
+            x - 4.5,
+            y + 4.0,
+            x + 4.5,
+            y + 4.0
+        ),
     };
     titled(&shape, title)
 }
@@ -1036,7 +1448,12 @@ struct Frame {
 
 /// Grid lines, ticks and decade labels of both axes, the frame and the axis titles.
 fn svg_axes(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis) {
-    let Frame { left, right, top, bottom } = f;
+    let Frame {
+        left,
+        right,
+        top,
+        bottom,
+    } = f;
     for (axis, horizontal) in [(xa, true), (ya, false)] {
         for k in axis.lo as i32..=axis.hi as i32 {
             for m in 1..10 {
@@ -1045,18 +1462,31 @@ fn svg_axes(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis) {
                     continue;
                 }
                 let p = axis.px(v);
-                let (stroke, len) = if m == 1 { ("#cccccc", 6.0) } else { ("#eeeeee", 3.0) };
+                let (stroke, len) = if m == 1 {
+                    ("#cccccc", 6.0)
+                } else {
+                    ("#eeeeee", 3.0)
+                };
                 if horizontal {
                     s.push_str(&format!("<line x1=\"{p:.1}\" y1=\"{top}\" x2=\"{p:.1}\" y2=\"{bottom}\" stroke=\"{stroke}\"/>\n"));
                     s.push_str(&format!("<line x1=\"{p:.1}\" y1=\"{bottom}\" x2=\"{p:.1}\" y2=\"{:.1}\" stroke=\"black\"/>\n", bottom + len));
                     if m == 1 {
-                        s.push_str(&format!("<text x=\"{p:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n", bottom + 20.0, decade_label(k)));
+                        s.push_str(&format!(
+                            "<text x=\"{p:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n",
+                            bottom + 20.0,
+                            decade_label(k)
+                        ));
                     }
                 } else {
                     s.push_str(&format!("<line x1=\"{left}\" y1=\"{p:.1}\" x2=\"{right}\" y2=\"{p:.1}\" stroke=\"{stroke}\"/>\n"));
                     s.push_str(&format!("<line x1=\"{:.1}\" y1=\"{p:.1}\" x2=\"{left}\" y2=\"{p:.1}\" stroke=\"black\"/>\n", left - len));
                     if m == 1 {
-                        s.push_str(&format!("<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>\n", left - 9.0, p + 4.0, decade_label(k)));
+                        s.push_str(&format!(
+                            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>\n",
+                            left - 9.0,
+                            p + 4.0,
+                            decade_label(k)
+                        ));
                     }
                 }
             }
@@ -1076,12 +1506,31 @@ fn svg_axes(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis) {
 
 /// The reference's wall time (dotted), the seed scatter (dashed) and a marker per row and
 /// metric, each row labelled by its setting. Returns how many markers were drawn.
-fn svg_data(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis, r: &ConvergeReport, rows: &[&ConvergeRow]) -> usize {
-    let Frame { left, right, top, bottom } = f;
-    if let Some(rf) = rows.iter().find(|row| row.setting.factor == Factor::Reference) {
+fn svg_data(
+    s: &mut String,
+    f: Frame,
+    xa: LogAxis,
+    ya: LogAxis,
+    r: &ConvergeReport,
+    rows: &[&ConvergeRow],
+) -> usize {
+    let Frame {
+        left,
+        right,
+        top,
+        bottom,
+    } = f;
+    if let Some(rf) = rows
+        .iter()
+        .find(|row| row.setting.factor == Factor::Reference)
+    {
         let x = xa.px(rf.run.wall_time_s);
         s.push_str(&format!("<line x1=\"{x:.1}\" y1=\"{top}\" x2=\"{x:.1}\" y2=\"{bottom}\" stroke=\"#555555\" stroke-dasharray=\"2 3\"/>\n"));
-        s.push_str(&format!("<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\" fill=\"#555555\">reference</text>\n", x + 3.0, top + 12.0));
+        s.push_str(&format!(
+            "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\" fill=\"#555555\">reference</text>\n",
+            x + 3.0,
+            top + 12.0
+        ));
     }
     for (k, (name, colour, _)) in SERIES.iter().enumerate() {
         let sc = series_value(&r.scatter, k);
@@ -1094,7 +1543,10 @@ fn svg_data(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis, r: &ConvergeRepo
         }
     }
     let mut drawn = 0;
-    for row in rows.iter().filter(|row| row.setting.factor != Factor::Reference) {
+    for row in rows
+        .iter()
+        .filter(|row| row.setting.factor != Factor::Reference)
+    {
         let x = xa.px(row.run.wall_time_s);
         let mut label_y = f64::INFINITY;
         for (k, (name, colour, _)) in SERIES.iter().enumerate() {
@@ -1104,8 +1556,18 @@ fn svg_data(s: &mut String, f: Frame, xa: LogAxis, ya: LogAxis, r: &ConvergeRepo
             }
             let y = ya.px(e);
             label_y = label_y.min(y);
-            let title = format!("{}: {name} RMS error {e:.3e}, {:.1} s", row.setting.name, row.run.wall_time_s);
-            s.push_str(&marker(k, x, y, row.setting.factor == Factor::Seed, colour, &title));
+            let title = format!(
+                "{}: {name} RMS error {e:.3e}, {:.1} s",
+                row.setting.name, row.run.wall_time_s
+            );
+            s.push_str(&marker(
+                k,
+                x,
+                y,
+                row.setting.factor == Factor::Seed,
+                colour,
+                &title,
+            ));
             drawn += 1;
         }
         if label_y.is_finite() {
@@ -1126,14 +1588,29 @@ fn svg_legend(s: &mut String, f: Frame) {
     for (k, (name, colour, _)) in SERIES.iter().enumerate() {
         let y = f.top + 10.0 + 22.0 * k as f64;
         s.push_str(&marker(k, lx + 8.0, y, false, colour, name));
-        s.push_str(&format!("<text x=\"{:.1}\" y=\"{:.1}\">{name}</text>\n", lx + 22.0, y + 4.0));
+        s.push_str(&format!(
+            "<text x=\"{:.1}\" y=\"{:.1}\">{name}</text>\n",
+            lx + 22.0,
+            y + 4.0
+        ));
     }
     let y = f.top + 10.0 + 22.0 * 3.0;
     s.push_str(&format!("<line x1=\"{lx}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"black\" stroke-dasharray=\"6 4\"/>\n", lx + 16.0));
-    s.push_str(&format!("<text x=\"{:.1}\" y=\"{:.1}\">seed scatter</text>\n", lx + 22.0, y + 4.0));
+    s.push_str(&format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\">seed scatter</text>\n",
+        lx + 22.0,
+        y + 4.0
+    ));
     s.push_str(&marker(0, lx + 8.0, y + 22.0, true, "black", "other seeds"));
-    s.push_str(&format!("<text x=\"{:.1}\" y=\"{:.1}\">other seeds</text>\n", lx + 22.0, y + 26.0));
-    s.push_str(&format!("<text x=\"{lx}\" y=\"{:.1}\" font-size=\"10\">dotted: the reference</text>\n", y + 50.0));
+    s.push_str(&format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\">other seeds</text>\n",
+        lx + 22.0,
+        y + 26.0
+    ));
+    s.push_str(&format!(
+        "<text x=\"{lx}\" y=\"{:.1}\" font-size=\"10\">dotted: the reference</text>\n",
+        y + 50.0
+    ));
 }
 
 /// `work_precision.svg`: RMS error of K0, porosity and settlement against the dissolution
@@ -1141,8 +1618,17 @@ fn svg_legend(s: &mut String, f: Frame) {
 /// is the dotted vertical line; seed rows are hollow markers.
 pub fn svg_text(r: &ConvergeReport) -> String {
     let (w, h) = (780.0, 480.0);
-    let f = Frame { left: 80.0, right: 580.0, top: 50.0, bottom: 420.0 };
-    let rows: Vec<&ConvergeRow> = r.rows.iter().filter(|row| row.run.wall_time_s.is_finite() && row.run.wall_time_s > 0.0).collect();
+    let f = Frame {
+        left: 80.0,
+        right: 580.0,
+        top: 50.0,
+        bottom: 420.0,
+    };
+    let rows: Vec<&ConvergeRow> = r
+        .rows
+        .iter()
+        .filter(|row| row.run.wall_time_s.is_finite() && row.run.wall_time_s > 0.0)
+        .collect();
     let xa = LogAxis::fit(rows.iter().map(|row| row.run.wall_time_s), f.left, f.right);
     let errors = rows
         .iter()
@@ -1174,18 +1660,53 @@ pub fn svg_text(r: &ConvergeReport) -> String {
 
 fn table(r: &ConvergeReport) -> (Vec<&'static str>, Vec<Vec<String>>) {
     let header = vec![
-        "setting", "wall_s", "particle_steps", "k0_rms", "k0_max", "por_rms", "por_max", "settl_rms", "settl_max", "band_deg",
+        "setting",
+        "wall_s",
+        "particle_steps",
+        "k0_rms",
+        "k0_max",
+        "por_rms",
+        "por_max",
+        "settl_rms",
+        "settl_max",
+        "band_deg",
         "below_scatter",
     ];
-    let e = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "-".into() };
-    let errs = |x: &ErrorSet| [x.k0_rms, x.k0_max, x.porosity_rms, x.porosity_max, x.settlement_rms, x.settlement_max].map(e);
-    let band = |v: f64| if v.is_finite() { format!("{v:.1}") } else { "-".into() };
+    let e = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.2e}")
+        } else {
+            "-".into()
+        }
+    };
+    let errs = |x: &ErrorSet| {
+        [
+            x.k0_rms,
+            x.k0_max,
+            x.porosity_rms,
+            x.porosity_max,
+            x.settlement_rms,
+            x.settlement_max,
+        ]
+        .map(e)
+    };
+    let band = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.1}")
+        } else {
+            "-".into()
+        }
+    };
     let mut rows: Vec<Vec<String>> = r
         .rows
         .iter()
         .map(|row| {
             let run = &row.run;
-            let mut c = vec![row.setting.name.clone(), format!("{:.1}", run.wall_time_s), format!("{:.3e}", run.particle_steps as f64)];
+            let mut c = vec![
+                row.setting.name.clone(),
+                format!("{:.1}", run.wall_time_s),
+                format!("{:.3e}", run.particle_steps as f64),
+            ];
             c.extend(errs(&row.err));
             c.push(band(row.err.band_angle_deg));
             c.push(match row.below_scatter {
@@ -1206,7 +1727,10 @@ fn table(r: &ConvergeReport) -> (Vec<&'static str>, Vec<Vec<String>>) {
 
 fn cheapest_line(r: &ConvergeReport) -> String {
     match r.cheapest_row() {
-        Some(row) => format!("cheapest below seed scatter: {} ({:.1} s)", row.setting.name, row.run.wall_time_s),
+        Some(row) => format!(
+            "cheapest below seed scatter: {} ({:.1} s)",
+            row.setting.name, row.run.wall_time_s
+        ),
         None if r.rows.iter().all(|row| row.below_scatter.is_none()) => {
             "cheapest below seed scatter: none (no seed scatter to judge against)".into()
         }
@@ -1217,13 +1741,25 @@ fn cheapest_line(r: &ConvergeReport) -> String {
 /// The table (aligned columns), the notes, and the cheapest setting within the seed scatter.
 pub fn print_report(r: &ConvergeReport) -> String {
     let (header, rows) = table(r);
-    let width = |k: usize| rows.iter().map(|c| c[k].chars().count()).chain([header[k].len()]).max().unwrap_or(0);
+    let width = |k: usize| {
+        rows.iter()
+            .map(|c| c[k].chars().count())
+            .chain([header[k].len()])
+            .max()
+            .unwrap_or(0)
+    };
     let widths: Vec<usize> = (0..header.len()).map(width).collect();
     let line = |cells: Vec<String>| {
         let v: Vec<String> = cells
             .iter()
             .enumerate()
-            .map(|(k, c)| if k == 0 { format!("{c:<w$}", w = widths[k]) } else { format!("{c:>w$}", w = widths[k]) })
+            .map(|(k, c)| {
+                if k == 0 {
+                    format!("{c:<w$}", w = widths[k])
+                } else {
+                    format!("{c:>w$}", w = widths[k])
+                }
+            })
             .collect();
         format!("{}\n", v.join("  ").trim_end())
     };
@@ -1250,7 +1786,11 @@ pub fn markdown_table(r: &ConvergeReport) -> String {
         "# Convergence of {}\n\nErrors against `reference` on {} points of ΔM/M0 from 0 to {:.4}; wall time of the dissolution phase. The plot `work_precision` shows log10(error) against log10(wall time / s).\n\n",
         r.scene, r.grid_points, r.grid_end
     );
-    out.push_str(&format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len())));
+    out.push_str(&format!(
+        "| {} |\n|{}\n",
+        header.join(" | "),
+        "---|".repeat(header.len())
+    ));
     for c in rows {
         out.push_str(&format!("| {} |\n", c.join(" | ")));
     }
@@ -1269,22 +1809,36 @@ fn write_rrd(path: &Path, r: &ConvergeReport) -> Result<()> {
         .save(path)
         .with_context(|| format!("cannot write {}", path.display()))?;
     // A 2D view draws y downwards; flip it so that larger errors are higher.
-    rec.log_static("work_precision", &rerun::Transform3D::from_scale([1.0, -1.0, 1.0]))?;
+    rec.log_static(
+        "work_precision",
+        &rerun::Transform3D::from_scale([1.0, -1.0, 1.0]),
+    )?;
     let rows: Vec<&ConvergeRow> = r
         .rows
         .iter()
-        .filter(|row| row.setting.factor != Factor::Reference && row.run.wall_time_s > 0.0 && row.run.wall_time_s.is_finite())
+        .filter(|row| {
+            row.setting.factor != Factor::Reference
+                && row.run.wall_time_s > 0.0
+                && row.run.wall_time_s.is_finite()
+        })
         .collect();
     let (x0, x1) = rows
         .iter()
         .map(|row| row.run.wall_time_s.log10() as f32)
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
     for (k, (name, _, colour)) in SERIES.iter().enumerate() {
         let pts: Vec<([f32; 2], String)> = rows
             .iter()
             .filter_map(|row| {
                 let e = series_value(&row.err, k);
-                (e.is_finite() && e > 0.0).then(|| ([row.run.wall_time_s.log10() as f32, e.log10() as f32], row.setting.name.clone()))
+                (e.is_finite() && e > 0.0).then(|| {
+                    (
+                        [row.run.wall_time_s.log10() as f32, e.log10() as f32],
+                        row.setting.name.clone(),
+                    )
+                })
             })
             .collect();
         let (pos, labels): (Vec<[f32; 2]>, Vec<String>) = pts.into_iter().unzip();
@@ -1304,8 +1858,12 @@ fn write_rrd(path: &Path, r: &ConvergeReport) -> Result<()> {
             )?;
         }
     }
-    rec.log_static("table", &rerun::TextDocument::from_markdown(markdown_table(r)))?;
-    rec.flush_with_timeout(Duration::from_secs(30)).with_context(|| format!("cannot finish writing {}", path.display()))?;
+    rec.log_static(
+        "table",
+        &rerun::TextDocument::from_markdown(markdown_table(r)),
+    )?;
+    rec.flush_with_timeout(Duration::from_secs(30))
+        .with_context(|| format!("cannot finish writing {}", path.display()))?;
     Ok(())
 }
 
@@ -1325,7 +1883,16 @@ mod tests {
     use super::*;
 
     fn setting(name: &str, factor: Factor) -> Setting {
-        Setting { name: name.into(), factor, alpha: 1e-5, tolerance: 1e-3, inertial_limit: 1e-3, time_step: 0.25, seed: 1, sets: vec![] }
+        Setting {
+            name: name.into(),
+            factor,
+            alpha: 1e-5,
+            tolerance: 1e-3,
+            inertial_limit: 1e-3,
+            time_step: 0.25,
+            seed: 1,
+            sets: vec![],
+        }
     }
 
     /// A run with K0 = 0.5 + a m, porosity = 0.2 − b m, settlement = c m at m = 0, 0.01, …, end.
@@ -1393,7 +1960,11 @@ mod tests {
         let (rms, max) = curve_errors(&[1.0, 2.0, 3.0, 5.0], &[1.0, 2.5, 2.0, f64::NAN]);
         assert!(close(rms, ((0.25 + 1.0) / 3.0f64).sqrt()), "{rms}");
         assert_eq!(max, 1.0);
-        assert_eq!(curve_errors(&[0.1 + 3e-17, 0.3], &[0.1, 0.1 + 0.2]), (0.0, 0.0), "rounding is not error");
+        assert_eq!(
+            curve_errors(&[0.1 + 3e-17, 0.3], &[0.1, 0.1 + 0.2]),
+            (0.0, 0.0),
+            "rounding is not error"
+        );
         assert!(curve_errors(&[0.1 + 1e-8], &[0.1]).0 > 0.0);
         let (rms, max) = curve_errors(&[f64::NAN], &[1.0]);
         assert!(rms.is_nan() && max.is_nan());
@@ -1414,7 +1985,10 @@ mod tests {
         let rms = 0.02 * (grid.iter().map(|m| m * m).sum::<f64>() / 40.0).sqrt();
         assert!(close(e.porosity_rms, rms), "{} vs {rms}", e.porosity_rms);
         assert!(close(e.porosity_max, 0.02 * 0.2), "{e:?}");
-        assert!(e.settlement_rms < 1e-12 && e.settlement_max < 1e-12, "{e:?}");
+        assert!(
+            e.settlement_rms < 1e-12 && e.settlement_max < 1e-12,
+            "{e:?}"
+        );
         assert_eq!(e.band_angle_deg, 3.0);
         let own = ErrorSet::between(&reference, &reference, &grid);
         assert_eq!(own.fields()[..6], [0.0; 6]);
@@ -1436,12 +2010,23 @@ mod tests {
     fn below_scatter_judges_only_metrics_with_a_scatter() {
         let sc = ErrorSet::from_fields([0.01, 0.0, 0.02, 0.0, f64::NAN, 0.0, 1.0]);
         let mut e = ErrorSet::from_fields([0.01, 9.0, 0.015, 9.0, 5.0, 9.0, 9.0]);
-        assert_eq!(below_scatter(&e, &sc), Some(true), "max and band errors do not count; settlement has no scatter");
+        assert_eq!(
+            below_scatter(&e, &sc),
+            Some(true),
+            "max and band errors do not count; settlement has no scatter"
+        );
         e.k0_rms = 0.011;
         assert_eq!(below_scatter(&e, &sc), Some(false));
         e.k0_rms = f64::NAN;
-        assert_eq!(below_scatter(&e, &sc), Some(false), "an undefined error is not below the scatter");
-        assert_eq!(below_scatter(&e, &ErrorSet::from_fields([f64::NAN; 7])), None);
+        assert_eq!(
+            below_scatter(&e, &sc),
+            Some(false),
+            "an undefined error is not below the scatter"
+        );
+        assert_eq!(
+            below_scatter(&e, &ErrorSet::from_fields([f64::NAN; 7])),
+            None
+        );
     }
 
     fn study() -> ConvergeReport {
@@ -1472,31 +2057,68 @@ mod tests {
         assert!(close(r.grid_end, 0.25), "{}", r.grid_end);
         assert_eq!(r.rows.len(), 6);
         let names: Vec<_> = r.rows.iter().map(|x| x.below_scatter).collect();
-        assert_eq!(names, vec![Some(true), Some(true), Some(false), Some(false), None, None]);
-        assert_eq!(r.cheapest_row().map(|x| x.setting.name.as_str()), Some("alpha_x1"));
+        assert_eq!(
+            names,
+            vec![Some(true), Some(true), Some(false), Some(false), None, None]
+        );
+        assert_eq!(
+            r.cheapest_row().map(|x| x.setting.name.as_str()),
+            Some("alpha_x1")
+        );
         assert_eq!(r.rows[0].err.k0_rms, 0.0);
         assert!(r.scatter.k0_rms > r.rows[1].err.k0_rms);
-        assert_eq!(r.scatter.band_angle_deg, 0.0, "seed+2 agrees with the reference; seed+1 has no band");
+        assert_eq!(
+            r.scatter.band_angle_deg, 0.0,
+            "seed+2 agrees with the reference; seed+1 has no band"
+        );
         assert!(r.rows[4].err.band_angle_deg.is_nan());
         let text = print_report(&r);
-        assert!(text.contains("cheapest below seed scatter: alpha_x1 (30.0 s)"), "{text}");
-        let widths: Vec<usize> = text.lines().skip(1).take(8).map(|l| l.chars().count()).collect();
-        assert!(widths.iter().all(|&w| w == widths[0]), "columns not aligned: {widths:?}\n{text}");
-        assert!(text.lines().any(|l| l.starts_with("seed_scatter")), "{text}");
+        assert!(
+            text.contains("cheapest below seed scatter: alpha_x1 (30.0 s)"),
+            "{text}"
+        );
+        let widths: Vec<usize> = text
+            .lines()
+            .skip(1)
+            .take(8)
+            .map(|l| l.chars().count())
+            .collect();
+        assert!(
+            widths.iter().all(|&w| w == widths[0]),
+            "columns not aligned: {widths:?}\n{text}"
+        );
+        assert!(
+            text.lines().any(|l| l.starts_with("seed_scatter")),
+            "{text}"
+        );
     }
 
     #[test]
     fn without_seeds_there_is_no_cheapest_choice() {
-        let settings = vec![setting("reference", Factor::Reference), setting("alpha_x1", Factor::Alpha)];
+        let settings = vec![
+            setting("reference", Factor::Reference),
+            setting("alpha_x1", Factor::Alpha),
+        ];
         let runs = vec![run(1.0, 0.1, 0.5, 0.2, 10.0), run(1.0, 0.1, 0.5, 0.2, 1.0)];
         let r = analyse("s", settings, runs, 10).expect("analysis");
         assert_eq!(r.cheapest, None);
-        assert!(print_report(&r).contains("none (no seed scatter"), "{}", print_report(&r));
+        assert!(
+            print_report(&r).contains("none (no seed scatter"),
+            "{}",
+            print_report(&r)
+        );
         let settings = vec![setting("alpha_x1", Factor::Alpha)];
-        assert!(analyse("s", settings, vec![run(1.0, 0.1, 0.5, 0.2, 1.0)], 10).is_err(), "a study needs its reference");
+        assert!(
+            analyse("s", settings, vec![run(1.0, 0.1, 0.5, 0.2, 1.0)], 10).is_err(),
+            "a study needs its reference"
+        );
         let settings = vec![setting("reference", Factor::Reference)];
-        let e = analyse("s", settings, vec![run(1.0, 0.1, 0.5, 0.0, 1.0)], 10).expect_err("no mass loss");
-        assert!(e.to_string().contains("reference") && e.to_string().contains("lost no mass"), "{e}");
+        let e = analyse("s", settings, vec![run(1.0, 0.1, 0.5, 0.0, 1.0)], 10)
+            .expect_err("no mass loss");
+        assert!(
+            e.to_string().contains("reference") && e.to_string().contains("lost no mass"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1512,7 +2134,13 @@ mod tests {
         assert!(rows.iter().all(|r| r.len() == header.len()), "{text}");
         let col = |name: &str| header.iter().position(|h| *h == name).expect("column");
         assert_eq!(rows[0][0], "reference");
-        for c in ["err_k0_rms", "err_k0_max", "err_porosity_rms", "err_settlement_rms", "err_band_angle_deg"] {
+        for c in [
+            "err_k0_rms",
+            "err_k0_max",
+            "err_porosity_rms",
+            "err_settlement_rms",
+            "err_band_angle_deg",
+        ] {
             assert_eq!(rows[0][col(c)].parse::<f64>().expect("number"), 0.0, "{c}");
         }
         assert_eq!(rows[1][col("wall_time_s")], "30.000");
@@ -1550,8 +2178,16 @@ mod tests {
         assert_eq!(svg.matches("<circle").count(), 4 + 2, "{svg}");
         assert_eq!(svg.matches("<rect x").count(), 1 + 1 + 1, "{svg}");
         assert_eq!(svg.matches("<polygon").count(), 2 + 1, "{svg}");
-        assert_eq!(svg.matches("fill=\"white\" stroke=").count(), 1 + 3 + 1, "hollow seed markers and the legend's");
-        assert_eq!(svg.matches("stroke-dasharray=\"6 4\"").count(), 3 + 1, "three scatter lines and the legend");
+        assert_eq!(
+            svg.matches("fill=\"white\" stroke=").count(),
+            1 + 3 + 1,
+            "hollow seed markers and the legend's"
+        );
+        assert_eq!(
+            svg.matches("stroke-dasharray=\"6 4\"").count(),
+            3 + 1,
+            "three scatter lines and the legend"
+        );
         assert!(svg.contains(">reference</text>") && svg.contains(">alpha_x2</text>"));
         assert!(svg.contains("wall time") && svg.contains("RMS error"));
     }
@@ -1576,7 +2212,12 @@ mod tests {
         assert_eq!(r.capped_stages, 2);
         assert_eq!(r.mass_loss_final(), 0.10);
         let no_band = r#"{"steps": 1, "interrupted": false, "shear_band": {"detected": false, "angle_deg": null}}"#;
-        assert!(parse_run(csv, no_band).expect("parse").band_angle_deg.is_nan());
+        assert!(
+            parse_run(csv, no_band)
+                .expect("parse")
+                .band_angle_deg
+                .is_nan()
+        );
         let e = parse_run("stage,mass_loss\n0,0\n", summary).expect_err("no k0 column");
         assert!(format!("{e:#}").contains("`k0`"), "{e:#}");
         let e = parse_run(csv, r#"{"interrupted": true}"#).expect_err("interrupted");
@@ -1604,7 +2245,11 @@ mod tests {
 
     fn value(s: &Setting, key: &str) -> String {
         let prefix = format!("{key}=");
-        s.sets.iter().find_map(|x| x.strip_prefix(&prefix)).unwrap_or_else(|| panic!("{} has no {key}: {:?}", s.name, s.sets)).to_owned()
+        s.sets
+            .iter()
+            .find_map(|x| x.strip_prefix(&prefix))
+            .unwrap_or_else(|| panic!("{} has no {key}: {:?}", s.name, s.sets))
+            .to_owned()
     }
 
     #[test]
@@ -1613,12 +2258,29 @@ mod tests {
         let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
         assert_eq!(
             names,
-            ["reference", "alpha_x0.5", "alpha_x1", "alpha_x2", "tol_x1", "tol_x3", "tol_x10", "dt_x1", "dt_x1.6", "seed+1", "seed+2"]
+            [
+                "reference",
+                "alpha_x0.5",
+                "alpha_x1",
+                "alpha_x2",
+                "tol_x1",
+                "tol_x3",
+                "tol_x10",
+                "dt_x1",
+                "dt_x1.6",
+                "seed+1",
+                "seed+2"
+            ]
         );
         assert!(notes.is_empty(), "{notes:?}");
         let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
         let r = by("reference");
-        assert!(close(r.alpha, 5e-6) && close(r.tolerance, 5e-4) && close(r.inertial_limit, 1e-3) && close(r.time_step, 0.125));
+        assert!(
+            close(r.alpha, 5e-6)
+                && close(r.tolerance, 5e-4)
+                && close(r.inertial_limit, 1e-3)
+                && close(r.time_step, 0.125)
+        );
         assert_eq!(value(r, "dissolution.alpha"), "5e-6");
         assert_eq!(value(r, "time.fraction"), "0.125");
         // Half the time step: twice the steps per stage, growth and cap; four times the stages.
@@ -1630,7 +2292,12 @@ mod tests {
         assert!(close(a.alpha, 2e-5) && close(a.tolerance, 5e-4) && close(a.time_step, 0.125));
         assert_eq!(value(a, "dissolution.max_stages"), "2000");
         let t = by("tol_x10");
-        assert!(close(t.alpha, 5e-6) && close(t.tolerance, 1e-2) && close(t.inertial_limit, 2e-2) && close(t.time_step, 0.125));
+        assert!(
+            close(t.alpha, 5e-6)
+                && close(t.tolerance, 1e-2)
+                && close(t.inertial_limit, 2e-2)
+                && close(t.time_step, 0.125)
+        );
         let d = by("dt_x1.6");
         assert!(close(d.time_step, 0.4) && close(d.alpha, 5e-6) && close(d.tolerance, 5e-4));
         assert_eq!(value(d, "dissolution.shrink_steps"), "125");
@@ -1644,23 +2311,47 @@ mod tests {
         let (s, notes) = plan_ladder(&base(true, 0.3), &Ladder::default()).expect("plan");
         let d = s.iter().find(|x| x.name == "dt_x1.6").expect("row");
         assert!(close(d.time_step, 0.35), "Hertz cap: {d:?}");
-        assert!(notes.iter().any(|n| n.contains("dt_x1.6") && n.contains("capped")), "{notes:?}");
-        let ladder = Ladder { fraction: vec![1.0, 1.0], ..Ladder::default() };
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("dt_x1.6") && n.contains("capped")),
+            "{notes:?}"
+        );
+        let ladder = Ladder {
+            fraction: vec![1.0, 1.0],
+            ..Ladder::default()
+        };
         let (s, notes) = plan_ladder(&base(false, 0.25), &ladder).expect("plan");
         assert_eq!(s.iter().filter(|x| x.factor == Factor::TimeStep).count(), 1);
         assert!(notes.iter().any(|n| n.contains("dropped")), "{notes:?}");
-        let fixed = Base { fixed_dt: true, time_step: 1e-6, ..base(false, 0.0) };
+        let fixed = Base {
+            fixed_dt: true,
+            time_step: 1e-6,
+            ..base(false, 0.0)
+        };
         let (s, _) = plan_ladder(&fixed, &Ladder::default()).expect("plan");
         let d = s.iter().find(|x| x.name == "dt_x1.6").expect("row");
         assert_eq!(value(d, "time.dt"), format!("{:?}", 1e-6 * 1.6));
-        assert!(plan_ladder(&base(false, 0.25), &Ladder { alpha: vec![0.0], ..Ladder::default() }).is_err());
+        assert!(
+            plan_ladder(
+                &base(false, 0.25),
+                &Ladder {
+                    alpha: vec![0.0],
+                    ..Ladder::default()
+                }
+            )
+            .is_err()
+        );
     }
 
     #[test]
     fn the_quick_ladder_has_five_rows() {
         let (s, _) = plan_ladder(&base(false, 0.25), &Ladder::default().quick()).expect("plan");
         let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
-        assert_eq!(names, ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]);
+        assert_eq!(
+            names,
+            ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]
+        );
     }
 
     /// A stand-in for `psdem run`: stages of ΔM/M0 = 1000 α up to 0.1, K0 drifting with the
@@ -1703,7 +2394,8 @@ awk -v a="$alpha" -v s="$seed" -v t="$tol" -v f="$frac" -v stem="$stem" 'BEGIN {
         );
         let p = dir.join(name);
         std::fs::write(&p, script).expect("write the fake psdem");
-        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).expect("make it executable");
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755))
+            .expect("make it executable");
         p
     }
 
@@ -1722,7 +2414,11 @@ awk -v a="$alpha" -v s="$seed" -v t="$tol" -v f="$frac" -v stem="$stem" 'BEGIN {
                 let chunk = Chunk::from_arrow_msg(&arrow).expect("a chunk");
                 for (ident, column) in chunk.components().iter() {
                     for i in (0..chunk.num_rows()).filter(|&i| !column.list_array.is_null(i)) {
-                        out.push((chunk.entity_path().to_string(), ident.to_string(), column.list_array.value_length(i) as usize));
+                        out.push((
+                            chunk.entity_path().to_string(),
+                            ident.to_string(),
+                            column.list_array.value_length(i) as usize,
+                        ));
                     }
                 }
             }
@@ -1774,43 +2470,103 @@ alpha = 1.5e-5
 
         let r = converge(&scene, &opts(good, false)).expect("the study runs");
         let names: Vec<&str> = r.rows.iter().map(|x| x.setting.name.as_str()).collect();
-        assert_eq!(names, ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]);
+        assert_eq!(
+            names,
+            ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]
+        );
         // α = 3.75e-6 at the reference: stages of 0.00375 up to 0.10125; alpha_x1: 0.015 to 0.105.
         assert!(close(r.grid_end, 0.10125), "{}", r.grid_end);
-        let k0 = |name: &str| r.rows.iter().find(|x| x.setting.name == name).expect("row").err.k0_rms;
-        let rms_m = (mass_loss_grid(40, r.grid_end).iter().map(|m| m * m).sum::<f64>() / 40.0).sqrt();
-        assert!((k0("seed+1") - 0.01 * rms_m).abs() < 1e-6, "{} vs {}", k0("seed+1"), 0.01 * rms_m);
+        let k0 = |name: &str| {
+            r.rows
+                .iter()
+                .find(|x| x.setting.name == name)
+                .expect("row")
+                .err
+                .k0_rms
+        };
+        let rms_m = (mass_loss_grid(40, r.grid_end)
+            .iter()
+            .map(|m| m * m)
+            .sum::<f64>()
+            / 40.0)
+            .sqrt();
+        assert!(
+            (k0("seed+1") - 0.01 * rms_m).abs() < 1e-6,
+            "{} vs {}",
+            k0("seed+1"),
+            0.01 * rms_m
+        );
         assert!(k0("alpha_x1") > 0.1 * rms_m, "the larger stages drift K0");
         assert_eq!((k0("tol_x3"), k0("dt_x1")), (0.0, 0.0));
         // tol_x3 has 6 times, dt_x1 2 times the reference's (tolerance × fraction): the cheapest.
-        assert_eq!(r.cheapest_row().map(|x| x.setting.name.as_str()), Some("tol_x3"), "{}", print_report(&r));
+        assert_eq!(
+            r.cheapest_row().map(|x| x.setting.name.as_str()),
+            Some("tol_x3"),
+            "{}",
+            print_report(&r)
+        );
         let reference = &r.rows[0].run;
-        assert!(close(reference.wall_time_s, 27.0 * 1e-6 / (5e-4 * 0.125)), "{reference:?}");
+        assert!(
+            close(reference.wall_time_s, 27.0 * 1e-6 / (5e-4 * 0.125)),
+            "{reference:?}"
+        );
         assert_eq!(reference.particle_steps, 27 * 100 * 200);
-        for f in ["converge.csv", "work_precision.svg", "converge.rrd", "commands.txt", "reference.cmd", "seed+1.log"] {
+        for f in [
+            "converge.csv",
+            "work_precision.svg",
+            "converge.rrd",
+            "commands.txt",
+            "reference.cmd",
+            "seed+1.log",
+        ] {
             assert!(out.join(f).exists(), "{f} missing");
         }
         let rows = decoded(&out.join("converge.rrd"));
         let count = |entity: &str, component: &str| {
-            rows.iter().filter(|(e, c, _)| e == entity && c.contains(component)).map(|r| r.2).collect::<Vec<_>>()
+            rows.iter()
+                .filter(|(e, c, _)| e == entity && c.contains(component))
+                .map(|r| r.2)
+                .collect::<Vec<_>>()
         };
         // K0 errors are positive for alpha_x1 and seed+1 only; porosity and settlement are exact.
         assert_eq!(count("/work_precision/k0", "positions"), [2], "{rows:?}");
         assert_eq!(count("/work_precision/k0", "labels"), [2], "{rows:?}");
-        assert_eq!(count("/work_precision/porosity", "positions"), [0], "{rows:?}");
-        assert_eq!(count("/work_precision/k0/seed_scatter", "strips"), [1], "{rows:?}");
-        assert!(count("/work_precision/porosity/seed_scatter", "strips").is_empty(), "a zero scatter has no line");
+        assert_eq!(
+            count("/work_precision/porosity", "positions"),
+            [0],
+            "{rows:?}"
+        );
+        assert_eq!(
+            count("/work_precision/k0/seed_scatter", "strips"),
+            [1],
+            "{rows:?}"
+        );
+        assert!(
+            count("/work_precision/porosity/seed_scatter", "strips").is_empty(),
+            "a zero scatter has no line"
+        );
         assert_eq!(count("/table", "text"), [1], "{rows:?}");
         let csv = std::fs::read_to_string(out.join("converge.csv")).expect("csv");
         assert_eq!(csv.lines().count(), 1 + 5 + 1);
         let commands = std::fs::read_to_string(out.join("commands.txt")).expect("commands");
-        assert_eq!(commands.lines().filter(|l| !l.starts_with('#')).count(), 5, "{commands}");
-        assert!(commands.contains("--set dissolution.target_mass_loss=0.1 --set dissolution.alpha=3.75e-6"), "{commands}");
+        assert_eq!(
+            commands.lines().filter(|l| !l.starts_with('#')).count(),
+            5,
+            "{commands}"
+        );
+        assert!(
+            commands
+                .contains("--set dissolution.target_mass_loss=0.1 --set dissolution.alpha=3.75e-6"),
+            "{commands}"
+        );
 
         // Every output is there with the same arguments: nothing runs, even with a failing exe.
         let again = converge(&scene, &opts(broken.clone(), true)).expect("all reused");
         assert!(again.rows.iter().all(|x| x.run.reused));
-        assert_eq!(again.rows.iter().map(|x| x.err).collect::<Vec<_>>(), r.rows.iter().map(|x| x.err).collect::<Vec<_>>());
+        assert_eq!(
+            again.rows.iter().map(|x| x.err).collect::<Vec<_>>(),
+            r.rows.iter().map(|x| x.err).collect::<Vec<_>>()
+        );
 
         // A failing run names its setting and the end of its output; finished files stay.
         for f in std::fs::read_dir(&out).expect("list") {
@@ -1819,22 +2575,41 @@ alpha = 1.5e-5
                 std::fs::remove_file(p).expect("remove");
             }
         }
-        let opts1 = ConvergeOptions { jobs: 1, ..opts(bad, false) };
+        let opts1 = ConvergeOptions {
+            jobs: 1,
+            ..opts(bad, false)
+        };
         let e = converge(&scene, &opts1).expect_err("seed+1 fails");
         let msg = format!("{e:#}");
-        assert!(msg.contains("setting `seed+1` failed") && msg.contains("blew up at stage 3"), "{msg}");
-        assert!(msg.contains("not started: alpha_x1, tol_x3, dt_x1"), "{msg}");
-        assert!(out.join("reference.summary.json").exists(), "the reference finished first and stays");
+        assert!(
+            msg.contains("setting `seed+1` failed") && msg.contains("blew up at stage 3"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("not started: alpha_x1, tol_x3, dt_x1"),
+            "{msg}"
+        );
+        assert!(
+            out.join("reference.summary.json").exists(),
+            "the reference finished first and stays"
+        );
         let e = converge(&scene, &opts(broken, false)).expect_err("the reference fails");
-        assert!(format!("{e:#}").contains("setting `reference` failed"), "{e:#}");
-        let e = converge(&scene, &opts(dir.join("missing-exe"), false)).expect_err("no such executable");
+        assert!(
+            format!("{e:#}").contains("setting `reference` failed"),
+            "{e:#}"
+        );
+        let e = converge(&scene, &opts(dir.join("missing-exe"), false))
+            .expect_err("no such executable");
         assert!(format!("{e:#}").contains("cannot start"), "{e:#}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
     fn shell_quoting_keeps_plain_words() {
-        assert_eq!(shell_quote("dissolution.alpha=5e-6"), "dissolution.alpha=5e-6");
+        assert_eq!(
+            shell_quote("dissolution.alpha=5e-6"),
+            "dissolution.alpha=5e-6"
+        );
         assert_eq!(shell_quote("/a b/c"), "'/a b/c'");
         assert_eq!(shell_quote("it's"), r"'it'\''s'");
     }

@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -137,52 +137,125 @@ fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         None => default_job(),
-        Some(Command::Run { scene, out, threads, sets, no_record, no_cache, quiet }) => {
+        Some(Command::Run {
+            scene,
+            out,
+            threads,
+            sets,
+            no_record,
+            no_cache,
+            quiet,
+        }) => {
             let scene = load(&scene, &sets)?;
             let stop = Arc::new(AtomicBool::new(false));
             let s = stop.clone();
-            ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
-            let opts = RunOptions { out, threads, no_record, no_cache, progress: !quiet };
+            ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
+                .context("cannot install the Ctrl-C handler")?;
+            let opts = RunOptions {
+                out,
+                threads,
+                no_record,
+                no_cache,
+                progress: !quiet,
+            };
             let summary = run(scene, &opts, &stop)?;
             println!("{}", psdem::runner::summary_table(&summary));
-            Ok(if summary.interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+            Ok(if summary.interrupted {
+                ExitCode::from(130)
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Some(Command::Check { scene, sets }) => {
             let s = load(&scene, &sets)?;
             let n = s.grain_inits(None)?.len();
-            println!("{}: valid ({}D, {n} grains, protocol: {})", s.origin, s.file.dim, protocol_name(&s));
+            println!(
+                "{}: valid ({}D, {n} grains, protocol: {})",
+                s.origin,
+                s.file.dim,
+                protocol_name(&s)
+            );
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Bench { scene, grains, relax, steps, threads }) => {
+        Some(Command::Bench {
+            scene,
+            grains,
+            relax,
+            steps,
+            threads,
+        }) => {
             let scene = load(&scene, &[])?;
-            let r = bench(&scene, &BenchOptions { grains, relax, steps, threads })?;
+            let r = bench(
+                &scene,
+                &BenchOptions {
+                    grains,
+                    relax,
+                    steps,
+                    threads,
+                },
+            )?;
             let [i, n, c, w] = r.stage_seconds;
             println!(
                 "scene={} grains={} steps={} threads={threads} dt={:.4e} contacts={} rebuilds={} ke={:.3e} seconds={:.3}",
-                scene.name, r.grains, r.steps, r.dt, r.contacts, r.rebuilds, r.kinetic_energy, r.seconds
+                scene.name,
+                r.grains,
+                r.steps,
+                r.dt,
+                r.contacts,
+                r.rebuilds,
+                r.kinetic_energy,
+                r.seconds
             );
-            println!("stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} walls={w:.3}");
+            println!(
+                "stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} walls={w:.3}"
+            );
             println!("particle_steps_per_s={:.4e}", r.particle_steps_per_s);
             Ok(ExitCode::SUCCESS)
         }
-        Some(Command::Converge { scene, out, sets, jobs, quick, reuse }) => {
-            let opts = psdem::converge::ConvergeOptions { out, sets, jobs, quick, reuse, ..Default::default() };
+        Some(Command::Converge {
+            scene,
+            out,
+            sets,
+            jobs,
+            quick,
+            reuse,
+        }) => {
+            let opts = psdem::converge::ConvergeOptions {
+                out,
+                sets,
+                jobs,
+                quick,
+                reuse,
+                ..Default::default()
+            };
             let r = psdem::converge::converge(&find_scene(&scene), &opts)?;
             print!("{}", psdem::converge::print_report(&r));
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::StressTest { grains, steps }) => {
             let results = psdem::stress::stress_test(grains, steps);
-            println!("{:<36} {:>8} {:>10} {:>8}  outcome", "case", "seconds", "overlap/R", "ΔM/M0");
+            println!(
+                "{:<36} {:>8} {:>10} {:>8}  outcome",
+                "case", "seconds", "overlap/R", "ΔM/M0"
+            );
             for r in &results {
                 println!(
                     "{:<36} {:>8.1} {:>10.2e} {:>8.3}  {}{}",
-                    r.name, r.seconds, r.max_overlap_ratio, r.mass_loss, if r.handled { "" } else { "NOT HANDLED: " }, r.outcome
+                    r.name,
+                    r.seconds,
+                    r.max_overlap_ratio,
+                    r.mass_loss,
+                    if r.handled { "" } else { "NOT HANDLED: " },
+                    r.outcome
                 );
             }
             let ok = results.iter().filter(|r| r.handled).count();
             println!("stress-test: {ok} of {} cases handled", results.len());
-            Ok(if ok == results.len() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+            Ok(if ok == results.len() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Some(Command::Explore { scene, sets }) => explore(load(&scene, &sets)?),
         Some(Command::View { file }) => view(file),
@@ -190,7 +263,11 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
 }
 
 fn protocol_name(s: &Scene) -> &'static str {
-    if s.paper().is_some() { "paper" } else { "free run" }
+    if s.paper().is_some() {
+        "paper"
+    } else {
+        "free run"
+    }
 }
 
 #[cfg(feature = "viewer")]
@@ -203,8 +280,16 @@ fn default_job() -> Result<ExitCode> {
     let scene = load("demo-2d", &[])?;
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
-    let summary = run(scene, &RunOptions { progress: true, ..Default::default() }, &stop)?;
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
+        .context("cannot install the Ctrl-C handler")?;
+    let summary = run(
+        scene,
+        &RunOptions {
+            progress: true,
+            ..Default::default()
+        },
+        &stop,
+    )?;
     println!("{}", psdem::runner::summary_table(&summary));
     Ok(ExitCode::SUCCESS)
 }
@@ -217,7 +302,9 @@ fn explore(scene: Scene) -> Result<ExitCode> {
 
 #[cfg(not(feature = "viewer"))]
 fn explore(_scene: Scene) -> Result<ExitCode> {
-    anyhow::bail!("this psdem was built without the viewer (--no-default-features); rebuild with the default features to explore")
+    anyhow::bail!(
+        "this psdem was built without the viewer (--no-default-features); rebuild with the default features to explore"
+    )
 }
 
 #[cfg(feature = "viewer")]
@@ -228,5 +315,7 @@ fn view(file: PathBuf) -> Result<ExitCode> {
 
 #[cfg(not(feature = "viewer"))]
 fn view(_file: PathBuf) -> Result<ExitCode> {
-    anyhow::bail!("this psdem was built without the viewer (--no-default-features); rebuild with the default features to view recordings")
+    anyhow::bail!(
+        "this psdem was built without the viewer (--no-default-features); rebuild with the default features to view recordings"
+    )
 }

@@ -81,11 +81,31 @@ impl StageMetrics {
     pub fn csv_row(&self) -> String {
         format!(
             "{},{:.9e},{:.6e},{:.6e},{:.6e},{:.5},{:.5},{:.5},{:.5},{:.6e},{:.6e},{:.3e},{:.3e},{:.4e},{},{:.3},{:.4e},{},{},{:.4e},{},{:.2},{:.2},{},{}",
-            self.stage, self.sim_time_s, self.mass_loss, self.settlement, self.porosity, self.coordination,
-            self.coordination_real, self.k0, self.k0_contacts, self.sigma_v_pa, self.sigma_h_pa, self.unbalanced_ratio,
-            self.inertial_number, self.kinetic_energy_j, self.grains, self.wall_time_s, self.dt_s, self.steps,
-            self.equilibration_steps, self.particle_steps_per_s, self.band_detected, self.band_angle_deg,
-            self.band_thickness_grains, self.circle_porosity, self.circle_coordination
+            self.stage,
+            self.sim_time_s,
+            self.mass_loss,
+            self.settlement,
+            self.porosity,
+            self.coordination,
+            self.coordination_real,
+            self.k0,
+            self.k0_contacts,
+            self.sigma_v_pa,
+            self.sigma_h_pa,
+            self.unbalanced_ratio,
+            self.inertial_number,
+            self.kinetic_energy_j,
+            self.grains,
+            self.wall_time_s,
+            self.dt_s,
+            self.steps,
+            self.equilibration_steps,
+            self.particle_steps_per_s,
+            self.band_detected,
+            self.band_angle_deg,
+            self.band_thickness_grains,
+            self.circle_porosity,
+            self.circle_coordination
         )
     }
 
@@ -167,17 +187,29 @@ pub fn wall_stresses<D: Dim>(p: &Protocol<D>) -> (f64, f64) {
             nh += 1;
         }
     }
-    (sv.unwrap_or(bottom), if nh > 0 { sh / nh as f64 } else { 0.0 })
+    (
+        sv.unwrap_or(bottom),
+        if nh > 0 { sh / nh as f64 } else { 0.0 },
+    )
 }
 
 impl<D: Dim> StageReport<D> {
     /// Measure the protocol's current state.
-    pub fn measure(p: &Protocol<D>, wall_time_s: f64, particle_steps_per_s: f64, wants: Wants) -> Self {
+    pub fn measure(
+        p: &Protocol<D>,
+        wall_time_s: f64,
+        particle_steps_per_s: f64,
+        wants: Wants,
+    ) -> Self {
         let w = &p.world;
         let g = &w.grains;
         let (lo, hi) = w.bounds();
         let contacts = w.grain_contacts(VIRTUAL_GAP);
-        let real: Vec<GrainContact<D>> = contacts.iter().copied().filter(|c| c.overlap > 0.0).collect();
+        let real: Vec<GrainContact<D>> = contacts
+            .iter()
+            .copied()
+            .filter(|c| c.overlap > 0.0)
+            .collect();
         let (sv, sh) = wall_stresses(p);
         let volume = D::product(hi - lo);
         let sigma = measure::contact_stress::<D>(&real, volume);
@@ -212,14 +244,32 @@ impl<D: Dim> StageReport<D> {
         let circles = circles_of::<D>(p, lo, hi);
         let (mut cp, mut cc) = (Vec::new(), Vec::new());
         for &(c, r) in &circles {
-            cp.push(format!("{:.5}", measure::region_porosity::<D>(&g.pos, &g.radius, c, r)));
-            cc.push(format!("{:.4}", measure::region_coordination::<D>(&g.pos, &g.radius, &contacts, c, r, false)));
+            cp.push(format!(
+                "{:.5}",
+                measure::region_porosity::<D>(&g.pos, &g.radius, c, r)
+            ));
+            cc.push(format!(
+                "{:.4}",
+                measure::region_coordination::<D>(&g.pos, &g.radius, &contacts, c, r, false)
+            ));
         }
         m.circle_porosity = cp.join(";");
         m.circle_coordination = cc.join(";");
-        let mean_d = if n > 0 { 2.0 * g.radius.iter().sum::<f64>() / n as f64 } else { 0.0 };
+        let mean_d = if n > 0 {
+            2.0 * g.radius.iter().sum::<f64>() / n as f64
+        } else {
+            0.0
+        };
         let (strain, band) = if wants.strain && p.ref_pos.len() == n && n > 0 {
-            let grid = measure::strain_field::<D>(&p.ref_pos, &g.pos, &g.radius, lo, hi, wants.strain_cells.max(8), 3.0 * mean_d);
+            let grid = measure::strain_field::<D>(
+                &p.ref_pos,
+                &g.pos,
+                &g.radius,
+                lo,
+                hi,
+                wants.strain_cells.max(8),
+                3.0 * mean_d,
+            );
             let band = measure::detect_bands(&grid, mean_d);
             m.band_detected = band.detected;
             if band.detected {
@@ -234,13 +284,31 @@ impl<D: Dim> StageReport<D> {
             let r_max = g.radius0.iter().copied().fold(0.0, f64::max);
             let rh = measure::histogram(g.radius.iter().copied(), 0.0, r_max * 1.05, 50);
             let mean_f = real.iter().map(|c| c.fn_).sum::<f64>() / real.len().max(1) as f64;
-            let fh = measure::histogram(real.iter().map(|c| c.fn_ / mean_f.max(1e-300)), 0.0, 5.0, 50);
+            let fh = measure::histogram(
+                real.iter().map(|c| c.fn_ / mean_f.max(1e-300)),
+                0.0,
+                5.0,
+                50,
+            );
             (Some(rh), Some(fh))
         } else {
             (None, None)
         };
-        let polar = if wants.fabric { polar_of::<D>(&real) } else { Vec::new() };
-        Self { metrics: m, contacts, strain, band, radius_hist, force_hist, polar, circles }
+        let polar = if wants.fabric {
+            polar_of::<D>(&real)
+        } else {
+            Vec::new()
+        };
+        Self {
+            metrics: m,
+            contacts,
+            strain,
+            band,
+            radius_hist,
+            force_hist,
+            polar,
+            circles,
+        }
     }
 }
 
@@ -254,7 +322,11 @@ fn circles_of<D: Dim>(p: &Protocol<D>, lo: D::Vector, hi: D::Vector) -> Vec<(D::
         .map(|c| {
             let mut centre = lo;
             for a in 0..D::DIM {
-                D::set(&mut centre, a, D::get(lo, a) + c[a] * (D::get(hi, a) - D::get(lo, a)));
+                D::set(
+                    &mut centre,
+                    a,
+                    D::get(lo, a) + c[a] * (D::get(hi, a) - D::get(lo, a)),
+                );
             }
             (centre, c[D::DIM] * width)
         })
@@ -279,7 +351,11 @@ fn polar_of<D: Dim>(real: &[GrainContact<D>]) -> Vec<(&'static str, Vec<f64>)> {
         }
     }
     let total: f64 = count.iter().sum::<f64>().max(1.0);
-    let mean: Vec<f64> = force.iter().zip(&count).map(|(f, n)| if *n > 0.0 { f / n } else { 0.0 }).collect();
+    let mean: Vec<f64> = force
+        .iter()
+        .zip(&count)
+        .map(|(f, n)| if *n > 0.0 { f / n } else { 0.0 })
+        .collect();
     let density: Vec<f64> = count.iter().map(|n| n / total * bins as f64).collect();
     vec![("contact_normals", density), ("mean_normal_force", mean)]
 }
@@ -401,4 +477,3 @@ impl Summary {
         std::fs::rename(tmp, path)
     }
 }
-

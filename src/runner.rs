@@ -42,10 +42,16 @@ pub struct Outputs {
 impl Outputs {
     /// Outputs for `out` (or `recordings/<name>.rrd`).
     pub fn new(scene: &Scene, out: Option<&Path>) -> Self {
-        let rrd = out.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("recordings").join(format!("{}.rrd", scene.name)));
+        let rrd = out
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("recordings").join(format!("{}.rrd", scene.name)));
         let stem = rrd.with_extension("");
         let with = |ext: &str| PathBuf::from(format!("{}.{ext}", stem.display()));
-        Self { metrics: with("metrics.csv"), summary: with("summary.json"), rrd }
+        Self {
+            metrics: with("metrics.csv"),
+            summary: with("summary.json"),
+            rrd,
+        }
     }
 }
 
@@ -76,7 +82,12 @@ pub struct Session<D: Dim> {
 impl<D: Dim> Session<D> {
     /// Start a scene; with `use_cache`, formation and compaction come from a checkpoint when
     /// one with the scene's key exists.
-    pub fn new(scene: Scene, recorder: Option<Recorder>, metrics: Option<MetricsWriter>, use_cache: bool) -> Result<Self> {
+    pub fn new(
+        scene: Scene,
+        recorder: Option<Recorder>,
+        metrics: Option<MetricsWriter>,
+        use_cache: bool,
+    ) -> Result<Self> {
         let world = build_world::<D>(&scene, None)?;
         let mut protocol = Protocol::with_world(scene, world);
         let mut from_checkpoint = false;
@@ -86,7 +97,10 @@ impl<D: Dim> Session<D> {
                 let mut w = build_world::<D>(&protocol.scene, None)?;
                 if c.restore(&mut w).is_ok() {
                     protocol.resume_compacted(w);
-                    protocol.events.push(format!("formation and compaction taken from the checkpoint {}", path.display()));
+                    protocol.events.push(format!(
+                        "formation and compaction taken from the checkpoint {}",
+                        path.display()
+                    ));
                     from_checkpoint = true;
                 }
             }
@@ -118,7 +132,9 @@ impl<D: Dim> Session<D> {
     }
 
     fn log_setup(&self) -> Result<()> {
-        let Some(rec) = &self.recorder else { return Ok(()) };
+        let Some(rec) = &self.recorder else {
+            return Ok(());
+        };
         let scene = &self.protocol.scene;
         let description = format!(
             "{}\n\n{} grains, {}D, α = {:.3e}, β = {}, HR = {:.0} %, {}.",
@@ -131,13 +147,28 @@ impl<D: Dim> Session<D> {
             self.protocol.boundary.label()
         );
         let cfg = rec.config();
-        let hist: &[&str] = if cfg.histograms { &["radius", "normal_force"] } else { &[] };
-        let polar: &[&str] = if cfg.fabric { &["contact_normals", "mean_normal_force"] } else { &[] };
+        let hist: &[&str] = if cfg.histograms {
+            &["radius", "normal_force"]
+        } else {
+            &[]
+        };
+        let polar: &[&str] = if cfg.fabric {
+            &["contact_normals", "mean_normal_force"]
+        } else {
+            &[]
+        };
         rec.log_setup(&SetupData {
             dim: D::DIM,
             title: &scene.name,
             description: &description,
-            plots: &["k0", "porosity", "mass_loss", "settlement", "coordination", "unbalanced_ratio"],
+            plots: &[
+                "k0",
+                "porosity",
+                "mass_loss",
+                "settlement",
+                "coordination",
+                "unbalanced_ratio",
+            ],
             histograms: hist,
             polar,
         })?;
@@ -148,12 +179,19 @@ impl<D: Dim> Session<D> {
     pub fn reset_outputs(&mut self) {
         self.reported = None;
         self.last = None;
-        self.summary = Summary { scene: self.summary.scene.clone(), dim: self.summary.dim, threads: self.summary.threads, ..Default::default() };
+        self.summary = Summary {
+            scene: self.summary.scene.clone(),
+            dim: self.summary.dim,
+            threads: self.summary.threads,
+            ..Default::default()
+        };
     }
 
     /// Log the grains and walls as they are now (the explorer shows formation and compaction).
     pub fn log_preview(&self) -> Result<()> {
-        let Some(rec) = &self.recorder else { return Ok(()) };
+        let Some(rec) = &self.recorder else {
+            return Ok(());
+        };
         let p = &self.protocol;
         let scalars = [("time_step", p.world.dt)];
         rec.log_stage(&StageData {
@@ -191,26 +229,41 @@ impl<D: Dim> Session<D> {
         let stage_end = progress == Progress::StageDone
             || (self.protocol.phase == Phase::Dissolving && self.protocol.stage == 0)
             || (progress == Progress::Finished && self.protocol.phase == Phase::Done);
-        if stage_end && self.reported != Some(self.protocol.stage) && self.protocol.phase != Phase::Unloading {
+        if stage_end
+            && self.reported != Some(self.protocol.stage)
+            && self.protocol.phase != Phase::Unloading
+        {
             self.report_stage()?;
         }
         Ok(progress)
     }
 
     fn save_checkpoint(&mut self) {
-        let Some(w) = &self.protocol.compacted else { return };
+        let Some(w) = &self.protocol.compacted else {
+            return;
+        };
         let path = checkpoint_path(&self.protocol.scene);
         let c = Checkpoint::capture(w.as_ref(), checkpoint_key(&self.protocol.scene));
         match c.save(&path) {
-            Ok(()) => self.protocol.events.push(format!("compacted packing saved to {}", path.display())),
-            Err(e) => self.protocol.events.push(format!("warning: could not save the checkpoint {}: {e}", path.display())),
+            Ok(()) => self
+                .protocol
+                .events
+                .push(format!("compacted packing saved to {}", path.display())),
+            Err(e) => self.protocol.events.push(format!(
+                "warning: could not save the checkpoint {}: {e}",
+                path.display()
+            )),
         }
     }
 
     fn flush_events(&mut self) -> Result<()> {
         for e in std::mem::take(&mut self.protocol.events) {
             if let Some(rec) = &self.recorder {
-                let level = if e.starts_with("warning") { EventLevel::Warning } else { EventLevel::Info };
+                let level = if e.starts_with("warning") {
+                    EventLevel::Warning
+                } else {
+                    EventLevel::Info
+                };
                 rec.log_event(&e, level)?;
             }
             self.log.push(e);
@@ -231,8 +284,15 @@ impl<D: Dim> Session<D> {
         self.last_steps = steps;
         self.last_wall = wall;
         let last = p.phase == Phase::Done;
-        let logging = self.recorder.as_ref().is_some_and(|r| r.should_log(p.stage) || last);
-        let cfg = self.recorder.as_ref().map(|r| r.config().clone()).unwrap_or_default();
+        let logging = self
+            .recorder
+            .as_ref()
+            .is_some_and(|r| r.should_log(p.stage) || last);
+        let cfg = self
+            .recorder
+            .as_ref()
+            .map(|r| r.config().clone())
+            .unwrap_or_default();
         let wants = Wants {
             strain: (logging && cfg.strain) || last,
             histograms: logging && cfg.histograms,
@@ -241,9 +301,11 @@ impl<D: Dim> Session<D> {
         };
         let report = StageReport::measure(p, wall, pss, wants);
         if let Some(m) = &mut self.metrics {
-            m.write(&report.metrics).context("cannot write the metrics file")?;
+            m.write(&report.metrics)
+                .context("cannot write the metrics file")?;
         }
-        let first_band = report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
+        let first_band =
+            report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
         self.summary.update(&report.metrics, report.band.as_ref());
         self.summary.capped_stages = p.capped_stages;
         if first_band {
@@ -257,18 +319,26 @@ impl<D: Dim> Session<D> {
             if let Some(rec) = &self.recorder {
                 let p = &self.protocol;
                 let scalars = report.metrics.plot_scalars();
-                let hists: Vec<(&str, &crate::measure::Histogram)> = [("radius", report.radius_hist.as_ref()), ("normal_force", report.force_hist.as_ref())]
-                    .into_iter()
-                    .filter_map(|(n, h)| h.map(|h| (n, h)))
+                let hists: Vec<(&str, &crate::measure::Histogram)> = [
+                    ("radius", report.radius_hist.as_ref()),
+                    ("normal_force", report.force_hist.as_ref()),
+                ]
+                .into_iter()
+                .filter_map(|(n, h)| h.map(|h| (n, h)))
+                .collect();
+                let polar: Vec<(&str, &[f64])> = report
+                    .polar
+                    .iter()
+                    .map(|(n, v)| (*n, v.as_slice()))
                     .collect();
-                let polar: Vec<(&str, &[f64])> = report.polar.iter().map(|(n, v)| (*n, v.as_slice())).collect();
                 rec.log_stage(&StageData {
                     stage: p.stage + self.stage_offset,
                     sim_time: p.world.time,
                     grains: &p.world.grains,
                     walls: &p.world.walls,
                     contacts: &report.contacts,
-                    ref_pos: (p.ref_pos.len() == p.world.grains.len()).then_some(p.ref_pos.as_slice()),
+                    ref_pos: (p.ref_pos.len() == p.world.grains.len())
+                        .then_some(p.ref_pos.as_slice()),
                     strain: report.strain.as_ref(),
                     circles: &report.circles,
                     scalars: &scalars,
@@ -289,7 +359,8 @@ impl<D: Dim> Session<D> {
 pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary> {
     let outputs = Outputs::new(&scene, opts.out.as_deref());
     if let Some(dir) = outputs.rrd.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create the output folder {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
     }
     let metrics = MetricsWriter::create(&outputs.metrics)
         .with_context(|| format!("cannot write {}", outputs.metrics.display()))?;
@@ -302,8 +373,15 @@ pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary
                 .with_config(scene.file.record.clone()),
         )
     };
-    let threads = if opts.threads > 0 { opts.threads } else { scene.file.time.threads };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("cannot start the thread pool")?;
+    let threads = if opts.threads > 0 {
+        opts.threads
+    } else {
+        scene.file.time.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start the thread pool")?;
     pool.install(|| match scene.file.dim {
         2 => run_dim::<D2>(scene, recorder, metrics, opts, &outputs, stop),
         _ => run_dim::<D3>(scene, recorder, metrics, opts, &outputs, stop),
@@ -324,8 +402,10 @@ fn run_dim<D: Dim>(
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(1000);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {msg} (ETA {eta})")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{spinner} {elapsed_precise} [{bar:30}] {msg} (ETA {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b
     } else {
@@ -336,7 +416,8 @@ fn run_dim<D: Dim>(
         loop {
             if stop.load(Ordering::SeqCst) {
                 s.summary.interrupted = true;
-                s.log.push("interrupted: the outputs hold every completed stage".into());
+                s.log
+                    .push("interrupted: the outputs hold every completed stage".into());
                 return Ok(());
             }
             let progress = s.advance(2000)?;
@@ -348,7 +429,12 @@ fn run_dim<D: Dim>(
             if p.phase == Phase::Dissolving || p.phase == Phase::Done {
                 bar.set_position(((p.mass_loss() / target).clamp(0.0, 1.0) * 1000.0) as u64);
                 let k0 = s.last.as_ref().map_or(f64::NAN, |r| r.metrics.k0);
-                bar.set_message(format!("stage {} ΔM/M0 = {:.4} K0 = {:.3}", p.stage, p.mass_loss(), k0));
+                bar.set_message(format!(
+                    "stage {} ΔM/M0 = {:.4} K0 = {:.3}",
+                    p.stage,
+                    p.mass_loss(),
+                    k0
+                ));
             } else {
                 bar.set_message(format!("{} — step {}", p.phase.label(), p.world.steps));
                 bar.tick();
@@ -390,21 +476,55 @@ pub fn summary_table(s: &Summary) -> String {
     let rows = [
         ("scene", s.scene.clone()),
         ("grains", format!("{} ({}D)", s.grains, s.dim)),
-        ("stages", format!("{} ({} hit the step cap)", s.stages, s.capped_stages)),
+        (
+            "stages",
+            format!("{} ({} hit the step cap)", s.stages, s.capped_stages),
+        ),
         ("mass loss", format!("{:.4}", s.mass_loss_final)),
-        ("porosity", format!("{:.4} → {:.4}", s.porosity_initial, s.porosity_final)),
-        ("coordination", format!("{:.3} → {:.3}", s.coordination_initial, s.coordination_final)),
-        ("K0", format!("{:.3} initial, min {:.3} at ΔM/M0 = {:.4}", s.k0_initial, s.k0_min, s.mass_loss_at_k0_min)),
+        (
+            "porosity",
+            format!("{:.4} → {:.4}", s.porosity_initial, s.porosity_final),
+        ),
+        (
+            "coordination",
+            format!(
+                "{:.3} → {:.3}",
+                s.coordination_initial, s.coordination_final
+            ),
+        ),
+        (
+            "K0",
+            format!(
+                "{:.3} initial, min {:.3} at ΔM/M0 = {:.4}",
+                s.k0_initial, s.k0_min, s.mass_loss_at_k0_min
+            ),
+        ),
         (
             "shear band",
             if s.shear_band.detected {
-                format!("{}, {} thick", opt(s.shear_band.angle_deg, "°"), opt(s.shear_band.thickness_grains, " grains"))
+                format!(
+                    "{}, {} thick",
+                    opt(s.shear_band.angle_deg, "°"),
+                    opt(s.shear_band.thickness_grains, " grains")
+                )
             } else {
                 "none detected".into()
             },
         ),
         ("steps", s.steps.to_string()),
-        ("wall time", format!("{:.1} s on {} thread(s){}", s.wall_time_s, s.threads, if s.from_checkpoint { ", packing from checkpoint" } else { "" })),
+        (
+            "wall time",
+            format!(
+                "{:.1} s on {} thread(s){}",
+                s.wall_time_s,
+                s.threads,
+                if s.from_checkpoint {
+                    ", packing from checkpoint"
+                } else {
+                    ""
+                }
+            ),
+        ),
     ];
     let mut out = String::new();
     for (k, v) in rows {

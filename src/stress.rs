@@ -36,7 +36,15 @@ struct Case {
     expect_error: bool,
 }
 
-fn paper_scene(dim: u8, count: usize, law: &str, friction: f64, protocol: &str, dissolution: &str, radii: (f64, f64)) -> String {
+fn paper_scene(
+    dim: u8,
+    count: usize,
+    law: &str,
+    friction: f64,
+    protocol: &str,
+    dissolution: &str,
+    radii: (f64, f64),
+) -> String {
     let size = if dim == 2 {
         let side = ((count as f64) * std::f64::consts::PI * radii.1.powi(2) / 0.55).sqrt();
         format!("[{side:.5}, {side:.5}]")
@@ -53,25 +61,151 @@ fn paper_scene(dim: u8, count: usize, law: &str, friction: f64, protocol: &str, 
 
 fn cases(n: usize) -> Vec<Case> {
     let lin = |k: &str| format!("{{ style = \"linear\", kn = {k}, ks = {k} }}");
-    let hertz = |g: &str| format!("{{ style = \"hertz_mindlin\", shear_modulus = {g}, poisson = 0.3 }}");
+    let hertz =
+        |g: &str| format!("{{ style = \"hertz_mindlin\", shear_modulus = {g}, poisson = 0.3 }}");
     let mm = (0.4e-3, 0.6e-3);
     let diss = "alpha = 4e-5\ntarget_mass_loss = 0.03\nmax_shrink_fraction = 5e-3";
     vec![
         // A 1e4 times stiffer law has a 100 times shorter time step: formation gets 100 times
         // more steps (the same physical growth rate) and α is raised to keep stages comparable.
-        Case { name: "stiff linear kn = 1e12 N/m (2D)", dim: 2, body: paper_scene(2, n, &lin("1e12"), 0.5, "growth_steps = 200000\nmax_steps = 100000", "alpha = 4e-2\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3", mm).replace("growth_steps = 2000\nmax_steps = 20000\n", ""), expect_error: false },
-        Case { name: "stiff Hertz G = 1e12 Pa (3D)", dim: 3, body: paper_scene(3, n / 2, &hertz("1e12"), 0.5, "growth_steps = 40000\nmax_steps = 100000", "alpha = 1e-1\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3", (1e-3, 1.5e-3)).replace("growth_steps = 2000\nmax_steps = 20000\n", ""), expect_error: false },
-        Case { name: "alpha x1000 (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 4e-2\ntarget_mass_loss = 0.05\nmax_shrink_fraction = 5e-3", mm), expect_error: false },
-        Case { name: "beta = 2 under 100 kPa (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 1e-7\nbeta = 2.0\ntarget_mass_loss = 0.03\nmax_shrink_fraction = 5e-3", mm), expect_error: false },
-        Case { name: "dissolve to zero radius (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 1.0\ntarget_mass_loss = 0.6\nmax_shrink_fraction = 0.1\nremoval_fraction = 0.3", mm), expect_error: false },
-        Case { name: "size ratio growing past 10 (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", "alpha = 1e-3\ntarget_mass_loss = 0.4\nmax_shrink_fraction = 0.05\nremoval_fraction = 0.02", (0.1e-3, 0.6e-3)), expect_error: false },
-        Case { name: "friction 0 (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.0, "", diss, mm), expect_error: false },
-        Case { name: "friction 10 (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 10.0, "", diss, mm), expect_error: false },
-        Case { name: "HR = 100 % (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "hr = 1.0", diss, mm), expect_error: false },
-        Case { name: "HR = 100 % (3D)", dim: 3, body: paper_scene(3, n / 2, &hertz("2.9e9"), 0.5, "hr = 1.0", "alpha = 5e-3\ntarget_mass_loss = 0.02\nmax_shrink_fraction = 2e-3", (1e-3, 1.5e-3)), expect_error: false },
-        Case { name: "single grain (2D)", dim: 2, body: paper_scene(2, 1, &lin("1e8"), 0.5, "", diss, mm), expect_error: false },
-        Case { name: "empty box (3D)", dim: 3, body: paper_scene(3, 0, &hertz("2.9e9"), 0.5, "", diss, mm).replace("[0.00000, 0.00000, 0.00000]", "[0.01, 0.01, 0.01]"), expect_error: false },
-        Case { name: "more grains than fit (2D)", dim: 2, body: paper_scene(2, n, &lin("1e8"), 0.5, "", diss, mm).replace("count = ", "count = 9"), expect_error: true },
+        Case {
+            name: "stiff linear kn = 1e12 N/m (2D)",
+            dim: 2,
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e12"),
+                0.5,
+                "growth_steps = 200000\nmax_steps = 100000",
+                "alpha = 4e-2\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3",
+                mm,
+            )
+            .replace("growth_steps = 2000\nmax_steps = 20000\n", ""),
+            expect_error: false,
+        },
+        Case {
+            name: "stiff Hertz G = 1e12 Pa (3D)",
+            dim: 3,
+            body: paper_scene(
+                3,
+                n / 2,
+                &hertz("1e12"),
+                0.5,
+                "growth_steps = 40000\nmax_steps = 100000",
+                "alpha = 1e-1\ntarget_mass_loss = 0.01\nmax_shrink_fraction = 2e-3\nmax_stages = 3",
+                (1e-3, 1.5e-3),
+            )
+            .replace("growth_steps = 2000\nmax_steps = 20000\n", ""),
+            expect_error: false,
+        },
+        Case {
+            name: "alpha x1000 (2D)",
+            dim: 2,
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e8"),
+                0.5,
+                "",
+                "alpha = 4e-2\ntarget_mass_loss = 0.05\nmax_shrink_fraction = 5e-3",
+                mm,
+            ),
+            expect_error: false,
+        },
+        Case {
+            name: "beta = 2 under 100 kPa (2D)",
+            dim: 2,
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e8"),
+                0.5,
+                "",
+                "alpha = 1e-7\nbeta = 2.0\ntarget_mass_loss = 0.03\nmax_shrink_fraction = 5e-3",
+                mm,
+            ),
+            expect_error: false,
+        },
+        Case {
+            name: "dissolve to zero radius (2D)",
+            dim: 2,
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e8"),
+                0.5,
+                "",
+                "alpha = 1.0\ntarget_mass_loss = 0.6\nmax_shrink_fraction = 0.1\nremoval_fraction = 0.3",
+                mm,
+            ),
+            expect_error: false,
+        },
+        Case {
+            name: "size ratio growing past 10 (2D)",
+            dim: 2,
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e8"),
+                0.5,
+                "",
+                "alpha = 1e-3\ntarget_mass_loss = 0.4\nmax_shrink_fraction = 0.05\nremoval_fraction = 0.02",
+                (0.1e-3, 0.6e-3),
+            ),
+            expect_error: false,
+        },
+        Case {
+            name: "friction 0 (2D)",
+            dim: 2,
+            body: paper_scene(2, n, &lin("1e8"), 0.0, "", diss, mm),
+            expect_error: false,
+        },
+        Case {
+            name: "friction 10 (2D)",
+            dim: 2,
+            body: paper_scene(2, n, &lin("1e8"), 10.0, "", diss, mm),
+            expect_error: false,
+        },
+        Case {
+            name: "HR = 100 % (2D)",
+            dim: 2,
+            body: paper_scene(2, n, &lin("1e8"), 0.5, "hr = 1.0", diss, mm),
+            expect_error: false,
+        },
+        Case {
+            name: "HR = 100 % (3D)",
+            dim: 3,
+            body: paper_scene(
+                3,
+                n / 2,
+                &hertz("2.9e9"),
+                0.5,
+                "hr = 1.0",
+                "alpha = 5e-3\ntarget_mass_loss = 0.02\nmax_shrink_fraction = 2e-3",
+                (1e-3, 1.5e-3),
+            ),
+            expect_error: false,
+        },
+        Case {
+            name: "single grain (2D)",
+            dim: 2,
+            body: paper_scene(2, 1, &lin("1e8"), 0.5, "", diss, mm),
+            expect_error: false,
+        },
+        Case {
+            name: "empty box (3D)",
+            dim: 3,
+            body: paper_scene(3, 0, &hertz("2.9e9"), 0.5, "", diss, mm)
+                .replace("[0.00000, 0.00000, 0.00000]", "[0.01, 0.01, 0.01]"),
+            expect_error: false,
+        },
+        Case {
+            name: "more grains than fit (2D)",
+            dim: 2,
+            body: paper_scene(2, n, &lin("1e8"), 0.5, "", diss, mm)
+                .replace("count = ", "count = 9"),
+            expect_error: true,
+        },
     ]
 }
 
@@ -95,10 +229,23 @@ fn run_case<D: Dim>(scene: Scene, budget_steps: u64) -> (String, bool, f64, f64)
     }
     let ml = p.mass_loss();
     if let Some(f) = &p.failure {
-        return (format!("stopped with a clear error: {f}"), true, max_ratio, ml);
+        return (
+            format!("stopped with a clear error: {f}"),
+            true,
+            max_ratio,
+            ml,
+        );
     }
     if p.phase != Phase::Done {
-        return (format!("did not finish within {budget_steps} steps (stuck in {})", p.phase.label()), false, max_ratio, ml);
+        return (
+            format!(
+                "did not finish within {budget_steps} steps (stuck in {})",
+                p.phase.label()
+            ),
+            false,
+            max_ratio,
+            ml,
+        );
     }
     if let Err(e) = w.check_health(f64::INFINITY) {
         return (format!("unhealthy: {e}"), false, max_ratio, ml);
@@ -115,7 +262,18 @@ fn run_case<D: Dim>(scene: Scene, budget_steps: u64) -> (String, bool, f64, f64)
         w.dt,
         p.capped_stages
     );
-    (if ok { what } else { format!("{what}; bound broken (overlap/R {max_ratio:.3}, dt ok {dt_ok}, energy finite {ke_ok})") }, ok, max_ratio, ml)
+    (
+        if ok {
+            what
+        } else {
+            format!(
+                "{what}; bound broken (overlap/R {max_ratio:.3}, dt ok {dt_ok}, energy finite {ke_ok})"
+            )
+        },
+        ok,
+        max_ratio,
+        ml,
+    )
 }
 
 /// Run the suite with `grains` grains per case (3D cases take half).
@@ -129,12 +287,19 @@ pub fn stress_test(grains: usize, budget_steps: u64) -> Vec<CaseResult> {
             Ok(s) if case.dim == 2 => run_case::<D2>(s, budget_steps),
             Ok(s) => run_case::<D3>(s, budget_steps),
         }));
-        let (outcome, mut handled, ratio, ml) = result.unwrap_or_else(|_| ("panicked".into(), false, f64::NAN, 0.0));
+        let (outcome, mut handled, ratio, ml) =
+            result.unwrap_or_else(|_| ("panicked".into(), false, f64::NAN, 0.0));
         if case.expect_error && !outcome.contains("error") {
             handled = false;
         }
-        out.push(CaseResult { name: case.name, outcome, handled, max_overlap_ratio: ratio, mass_loss: ml, seconds: start.elapsed().as_secs_f64() });
+        out.push(CaseResult {
+            name: case.name,
+            outcome,
+            handled,
+            max_overlap_ratio: ratio,
+            mass_loss: ml,
+            seconds: start.elapsed().as_secs_f64(),
+        });
     }
     out
 }
-

@@ -5,7 +5,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn psdem(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_psdem")).args(args).current_dir(cwd).output().expect("psdem runs")
+    Command::new(env!("CARGO_BIN_EXE_psdem"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("psdem runs")
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -42,9 +46,18 @@ strain_cells = 16
 
 fn assert_fails_with(out: &Output, needle: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure, got success; stderr: {err}");
-    assert!(err.contains(needle), "stderr should mention `{needle}`:\n{err}");
-    assert!(!err.contains("panicked"), "a panic is not an error message:\n{err}");
+    assert!(
+        !out.status.success(),
+        "expected failure, got success; stderr: {err}"
+    );
+    assert!(
+        err.contains(needle),
+        "stderr should mention `{needle}`:\n{err}"
+    );
+    assert!(
+        !err.contains("panicked"),
+        "a panic is not an error message:\n{err}"
+    );
 }
 
 #[test]
@@ -56,17 +69,73 @@ fn bad_scenes_get_clear_errors() {
         p.display().to_string()
     };
     let cases: Vec<(String, Vec<&str>, &str)> = vec![
-        (d.join("missing.toml").display().to_string(), vec![], "cannot read the scene file"),
-        (write("nottoml.toml", "dim = [\n"), vec![], "not a valid scene"),
-        (write("unknown.toml", &format!("{TINY}\ncolour = 3\n")), vec![], "colour"),
-        (write("type.toml", &TINY.replace("count = 200", "count = \"many\"")), vec![], "invalid type"),
-        (write("alpha.toml", &TINY.replace("alpha = 5e-5", "alpha = -1.0")), vec![], "dissolution.alpha"),
-        (write("beta.toml", TINY), vec!["--set", "dissolution.beta=3"], "dissolution.beta"),
-        (write("hr.toml", TINY), vec!["--set", "protocol.hr=2"], "protocol.hr"),
-        (write("radii.toml", &TINY.replace("r_min = 0.4e-3", "r_min = 0.7e-3")), vec![], "grains.r_max"),
-        (write("full.toml", &TINY.replace("count = 200", "count = 5000")), vec![], "do not fit the box"),
-        (write("set.toml", TINY), vec!["--set", "dissolution.speed=2"], "speed"),
-        (write("csv.toml", &TINY.replace("source = \"generate\"\ncount = 200\nr_min = 0.4e-3\nr_max = 0.6e-3", "source = \"csv\"\npath = \"nope.csv\"")), vec![], "cannot read"),
+        (
+            d.join("missing.toml").display().to_string(),
+            vec![],
+            "cannot read the scene file",
+        ),
+        (
+            write("nottoml.toml", "dim = [\n"),
+            vec![],
+            "not a valid scene",
+        ),
+        (
+            write("unknown.toml", &format!("{TINY}\ncolour = 3\n")),
+            vec![],
+            "colour",
+        ),
+        (
+            write(
+                "type.toml",
+                &TINY.replace("count = 200", "count = \"many\""),
+            ),
+            vec![],
+            "invalid type",
+        ),
+        (
+            write("alpha.toml", &TINY.replace("alpha = 5e-5", "alpha = -1.0")),
+            vec![],
+            "dissolution.alpha",
+        ),
+        (
+            write("beta.toml", TINY),
+            vec!["--set", "dissolution.beta=3"],
+            "dissolution.beta",
+        ),
+        (
+            write("hr.toml", TINY),
+            vec!["--set", "protocol.hr=2"],
+            "protocol.hr",
+        ),
+        (
+            write(
+                "radii.toml",
+                &TINY.replace("r_min = 0.4e-3", "r_min = 0.7e-3"),
+            ),
+            vec![],
+            "grains.r_max",
+        ),
+        (
+            write("full.toml", &TINY.replace("count = 200", "count = 5000")),
+            vec![],
+            "do not fit the box",
+        ),
+        (
+            write("set.toml", TINY),
+            vec!["--set", "dissolution.speed=2"],
+            "speed",
+        ),
+        (
+            write(
+                "csv.toml",
+                &TINY.replace(
+                    "source = \"generate\"\ncount = 200\nr_min = 0.4e-3\nr_max = 0.6e-3",
+                    "source = \"csv\"\npath = \"nope.csv\"",
+                ),
+            ),
+            vec![],
+            "cannot read",
+        ),
     ];
     for (path, extra, needle) in cases {
         let mut args = vec!["check", path.as_str()];
@@ -76,9 +145,18 @@ fn bad_scenes_get_clear_errors() {
     }
     let csv = d.join("bad.csv");
     std::fs::write(&csv, "x,y,r\n0.01,0.01,inf\n").expect("write");
-    let scene = write("csvbad.toml", &TINY.replace("source = \"generate\"\ncount = 200\nr_min = 0.4e-3\nr_max = 0.6e-3", "source = \"csv\"\npath = \"bad.csv\""));
+    let scene = write(
+        "csvbad.toml",
+        &TINY.replace(
+            "source = \"generate\"\ncount = 200\nr_min = 0.4e-3\nr_max = 0.6e-3",
+            "source = \"csv\"\npath = \"bad.csv\"",
+        ),
+    );
     assert_fails_with(&psdem(&["check", &scene], &d), "not finite");
-    assert_fails_with(&psdem(&["run", "--threads", "x", &scene], &d), "invalid value");
+    assert_fails_with(
+        &psdem(&["run", "--threads", "x", &scene], &d),
+        "invalid value",
+    );
 }
 
 #[test]
@@ -87,24 +165,78 @@ fn a_run_writes_metrics_summary_and_recording() {
     let scene = d.join("tiny.toml");
     std::fs::write(&scene, TINY).expect("write");
     let out_rrd = d.join("out/tiny.rrd");
-    let out = psdem(&["run", scene.to_str().expect("utf8"), "--out", out_rrd.to_str().expect("utf8"), "--quiet", "--no-cache"], &d);
-    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = psdem(
+        &[
+            "run",
+            scene.to_str().expect("utf8"),
+            "--out",
+            out_rrd.to_str().expect("utf8"),
+            "--quiet",
+            "--no-cache",
+        ],
+        &d,
+    );
+    assert!(
+        out.status.success(),
+        "run failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let csv = std::fs::read_to_string(d.join("out/tiny.metrics.csv")).expect("metrics written");
     let mut lines = csv.lines();
     let header = lines.next().expect("header");
-    for col in ["stage", "sim_time_s", "mass_loss", "settlement", "porosity", "coordination", "coordination_real", "k0", "sigma_v_pa", "sigma_h_pa", "unbalanced_ratio", "inertial_number", "kinetic_energy_j", "grains", "wall_time_s"] {
-        assert!(header.split(',').any(|h| h == col), "column {col} missing from {header}");
+    for col in [
+        "stage",
+        "sim_time_s",
+        "mass_loss",
+        "settlement",
+        "porosity",
+        "coordination",
+        "coordination_real",
+        "k0",
+        "sigma_v_pa",
+        "sigma_h_pa",
+        "unbalanced_ratio",
+        "inertial_number",
+        "kinetic_energy_j",
+        "grains",
+        "wall_time_s",
+    ] {
+        assert!(
+            header.split(',').any(|h| h == col),
+            "column {col} missing from {header}"
+        );
     }
     let rows: Vec<&str> = lines.collect();
     assert!(rows.len() >= 2, "stage 0 and at least one stage: {rows:?}");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("out/tiny.summary.json")).expect("summary")).expect("json");
-    for key in ["scene", "dim", "grains", "porosity_initial", "k0_initial", "k0_min", "mass_loss_at_k0_min", "porosity_final", "coordination_initial", "coordination_final", "mass_loss_final", "shear_band", "steps", "wall_time_s"] {
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d.join("out/tiny.summary.json")).expect("summary"),
+    )
+    .expect("json");
+    for key in [
+        "scene",
+        "dim",
+        "grains",
+        "porosity_initial",
+        "k0_initial",
+        "k0_min",
+        "mass_loss_at_k0_min",
+        "porosity_final",
+        "coordination_initial",
+        "coordination_final",
+        "mass_loss_final",
+        "shear_band",
+        "steps",
+        "wall_time_s",
+    ] {
         assert!(json.get(key).is_some(), "summary lacks {key}");
     }
     assert!(json["mass_loss_final"].as_f64().expect("number") >= 0.02);
     assert!(out_rrd.metadata().expect("rrd written").len() > 1000);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("mass loss"), "summary table printed: {stdout}");
+    assert!(
+        stdout.contains("mass loss"),
+        "summary table printed: {stdout}"
+    );
 }
 
 #[test]
@@ -114,6 +246,15 @@ fn an_unwritable_output_is_a_clear_error() {
     std::fs::write(&scene, TINY).expect("write");
     // A file where the output folder should be.
     std::fs::write(d.join("blocker"), "x").expect("write");
-    let out = psdem(&["run", scene.to_str().expect("utf8"), "--out", d.join("blocker/x.rrd").to_str().expect("utf8"), "--quiet"], &d);
+    let out = psdem(
+        &[
+            "run",
+            scene.to_str().expect("utf8"),
+            "--out",
+            d.join("blocker/x.rrd").to_str().expect("utf8"),
+            "--quiet",
+        ],
+        &d,
+    );
     assert_fails_with(&out, "cannot create the output folder");
 }

@@ -10,7 +10,11 @@ use psdem::world::World;
 
 /// A scene with an explicit grain list, no gravity, walls as given, a free run.
 fn scene(dim: u8, law: &str, damping: &str, friction: f64, grains: &str, extra: &str) -> Scene {
-    let size = if dim == 2 { "[1.0, 1.0]" } else { "[1.0, 1.0, 1.0]" };
+    let size = if dim == 2 {
+        "[1.0, 1.0]"
+    } else {
+        "[1.0, 1.0, 1.0]"
+    };
     let text = format!(
         r#"
 dim = {dim}
@@ -61,7 +65,11 @@ fn binary_impact<D: Dim>(w: &mut World<D>, max_steps: usize) -> (f64, f64, f64, 
 }
 
 fn within(got: f64, want: f64, tol: f64, what: &str) {
-    assert!(((got - want) / want).abs() <= tol, "{what}: got {got:.6e}, want {want:.6e} (±{:.1} %)", tol * 100.0);
+    assert!(
+        ((got - want) / want).abs() <= tol,
+        "{what}: got {got:.6e}, want {want:.6e} (±{:.1} %)",
+        tol * 100.0
+    );
 }
 
 fn pair_list(dim: u8, r: f64, v: f64) -> String {
@@ -77,14 +85,36 @@ fn pair_list(dim: u8, r: f64, v: f64) -> String {
 
 fn linear_impact<D: Dim>() {
     let (r, v, kn) = (1e-3, 0.1, 1e6);
-    let s = scene(D::DIM as u8, &format!("{{ style = \"linear\", kn = {kn}, ks = {kn} }}"), "{}", 0.5, &pair_list(D::DIM as u8, r, v), "[time]\nfraction = 0.005");
+    let s = scene(
+        D::DIM as u8,
+        &format!("{{ style = \"linear\", kn = {kn}, ks = {kn} }}"),
+        "{}",
+        0.5,
+        &pair_list(D::DIM as u8, r, v),
+        "[time]\nfraction = 0.005",
+    );
     let mut w = world::<D>(&s);
     let m = w.grains.mass[0];
     let mstar = m / 2.0;
     let (tc, dmax, fmax, ratio) = binary_impact(&mut w, 200_000);
-    within(tc, std::f64::consts::PI * (mstar / kn).sqrt(), 0.01, "linear contact time");
-    within(dmax, 2.0 * v * (mstar / kn).sqrt(), 0.01, "linear max overlap");
-    within(fmax, kn * 2.0 * v * (mstar / kn).sqrt(), 0.01, "linear max force");
+    within(
+        tc,
+        std::f64::consts::PI * (mstar / kn).sqrt(),
+        0.01,
+        "linear contact time",
+    );
+    within(
+        dmax,
+        2.0 * v * (mstar / kn).sqrt(),
+        0.01,
+        "linear max overlap",
+    );
+    within(
+        fmax,
+        kn * 2.0 * v * (mstar / kn).sqrt(),
+        0.01,
+        "linear max force",
+    );
     within(ratio, 1.0, 1e-3, "elastic rebound");
 }
 
@@ -183,10 +213,21 @@ fn sliding<D: Dim>() {
     let text = format!(
         "dim = {}\n[grains]\nsource = \"list\"\nlist = [{{ pos = [0.2{z}, {y}], r = {r}, vel = [0.5{vz}, 0.0], blocked = true }}]\n[material]\ndensity = {rho}\nfriction = 0.0\nlaw = {{ style = \"linear\", kn = {kn}, ks = {kn} }}\ndamping = {{ restitution = 0.2 }}\n[box]\nsize = {}\nwall_friction = {mu}\ngravity = {g}\n[time]\nfraction = 0.02\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n",
         D::DIM,
-        if D::DIM == 2 { "[1.0, 1.0]" } else { "[1.0, 1.0, 1.0]" }
+        if D::DIM == 2 {
+            "[1.0, 1.0]"
+        } else {
+            "[1.0, 1.0, 1.0]"
+        }
     );
     // In 3D the list's y is the depth; put the grain on the floor (z) instead.
-    let text = if D::DIM == 3 { text.replace(&format!("pos = [0.2, 0.5, {y}]"), &format!("pos = [0.2, 0.5, {y}]")) } else { text };
+    let text = if D::DIM == 3 {
+        text.replace(
+            &format!("pos = [0.2, 0.5, {y}]"),
+            &format!("pos = [0.2, 0.5, {y}]"),
+        )
+    } else {
+        text
+    };
     let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
     let mut w = world::<D>(&s);
     // Let the tangential spring reach the Coulomb limit, then measure the deceleration.
@@ -199,7 +240,12 @@ fn sliding<D: Dim>() {
     }
     let (t2, v2) = (w.time, D::get(w.grains.vel[0], 0));
     let decel = (v1 - v2) / (t2 - t1);
-    within(decel, mu * g, 0.01, &format!("{}D sliding deceleration", D::DIM));
+    within(
+        decel,
+        mu * g,
+        0.01,
+        &format!("{}D sliding deceleration", D::DIM),
+    );
 }
 
 #[test]
@@ -217,7 +263,11 @@ fn oblique<D: Dim>() {
         "dim = {}\n[grains]\nsource = \"list\"\nlist = [{{ pos = [0.2{z}, {}], r = {r}, vel = [1.0{vz}, -0.2] }}]\n[material]\ndensity = 2650.0\nfriction = 0.0\nlaw = {{ style = \"linear\", kn = 1e6, ks = 1e6 }}\n[box]\nsize = {}\nwall_friction = {mu}\ngravity = 0.0\n[time]\nfraction = 0.005\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n",
         D::DIM,
         r + 1e-7,
-        if D::DIM == 2 { "[1.0, 1.0]" } else { "[1.0, 1.0, 1.0]" }
+        if D::DIM == 2 {
+            "[1.0, 1.0]"
+        } else {
+            "[1.0, 1.0, 1.0]"
+        }
     );
     let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
     let mut w = world::<D>(&s);
@@ -234,7 +284,12 @@ fn oblique<D: Dim>() {
     }
     let dv = w.grains.vel[0] - v0;
     let ratio = -D::get(dv, 0) / D::get(dv, D::VERTICAL);
-    within(ratio, mu, 0.01, &format!("{}D Coulomb impulse ratio", D::DIM));
+    within(
+        ratio,
+        mu,
+        0.01,
+        &format!("{}D Coulomb impulse ratio", D::DIM),
+    );
 }
 
 #[test]
@@ -246,7 +301,11 @@ fn oblique_sliding_impact_gives_the_coulomb_impulse_ratio() {
 /// A lattice-free random gas of grains in a closed box: total energy is conserved.
 fn energy<D: Dim>(law: &str, fraction: f64) -> f64 {
     let dim = D::DIM as u8;
-    let size = if dim == 2 { "[0.03, 0.03]" } else { "[0.012, 0.012, 0.012]" };
+    let size = if dim == 2 {
+        "[0.03, 0.03]"
+    } else {
+        "[0.012, 0.012, 0.012]"
+    };
     let text = format!(
         "dim = {dim}\nseed = 5\n[grains]\nsource = \"generate\"\ncount = 300\nr_min = 0.4e-3\nr_max = 0.6e-3\ninitial_scale = 1.0\n[material]\ndensity = 2650.0\nfriction = 0.0\nlaw = {law}\n[box]\nsize = {size}\ngravity = 0.0\n[time]\nfraction = {fraction}\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n"
     );
@@ -257,8 +316,14 @@ fn energy<D: Dim>(law: &str, fraction: f64) -> f64 {
     for k in 0..w.grains.len() {
         let mut v = D::Vector::ZERO;
         for a in 0..D::DIM {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            D::set(&mut v, a, ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.4);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            D::set(
+                &mut v,
+                a,
+                ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.4,
+            );
         }
         w.grains.vel[k] = v;
     }
@@ -272,7 +337,11 @@ fn energy<D: Dim>(law: &str, fraction: f64) -> f64 {
             worst = worst.max(((e - e0) / e0).abs());
         }
     }
-    assert!(w.rebuilds > 10, "the grains moved enough to rebuild the neighbour list ({})", w.rebuilds);
+    assert!(
+        w.rebuilds > 10,
+        "the grains moved enough to rebuild the neighbour list ({})",
+        w.rebuilds
+    );
     eprintln!("{}D {law} fraction {fraction}: drift {worst:.3e}", D::DIM);
     worst
 }
@@ -282,11 +351,26 @@ fn energy_is_conserved_without_damping_or_friction() {
     // Δt = 0.03 √(m_min/k): the error is integration error (at 0.05 the 2D drift is 1.4e-4, at
     // 0.025 it is 1.2e-5), so the bound holds with a step fine enough for it.
     for (name, drift) in [
-        ("2D linear", energy::<D2>("{ style = \"linear\", kn = 1e6, ks = 1e6 }", 0.03)),
-        ("3D linear", energy::<D3>("{ style = \"linear\", kn = 1e6, ks = 1e6 }", 0.03)),
-        ("3D Hertz", energy::<D3>("{ style = \"hertz_mindlin\", shear_modulus = 1e8, poisson = 0.3 }", 0.03)),
+        (
+            "2D linear",
+            energy::<D2>("{ style = \"linear\", kn = 1e6, ks = 1e6 }", 0.03),
+        ),
+        (
+            "3D linear",
+            energy::<D3>("{ style = \"linear\", kn = 1e6, ks = 1e6 }", 0.03),
+        ),
+        (
+            "3D Hertz",
+            energy::<D3>(
+                "{ style = \"hertz_mindlin\", shear_modulus = 1e8, poisson = 0.3 }",
+                0.03,
+            ),
+        ),
     ] {
-        assert!(drift <= 1e-4, "{name}: relative energy drift {drift:.2e} > 1e-4 over 1e5 steps");
+        assert!(
+            drift <= 1e-4,
+            "{name}: relative energy drift {drift:.2e} > 1e-4 over 1e5 steps"
+        );
     }
 }
 
@@ -296,13 +380,19 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
     let (size, law) = if dim == 2 {
         ("[0.06, 0.06]", "{ style = \"linear\", kn = 1e8, ks = 1e8 }")
     } else {
-        ("[0.02, 0.02, 0.02]", "{ style = \"hertz_mindlin\", shear_modulus = 2.9e9, poisson = 0.3 }")
+        (
+            "[0.02, 0.02, 0.02]",
+            "{ style = \"hertz_mindlin\", shear_modulus = 2.9e9, poisson = 0.3 }",
+        )
     };
     let text = format!(
         "dim = {dim}\nseed = 9\n[grains]\nsource = \"generate\"\ncount = 5000\nr_min = 0.2e-3\nr_max = 0.3e-3\ninitial_scale = 1.0\n[material]\ndensity = 2650.0\nfriction = 0.5\nlaw = {law}\ndamping = {{ restitution = 0.5, local = 0.3 }}\n[box]\nsize = {size}\ngravity = 9.81\n[time]\nthreads = {threads}\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n"
     );
     let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool");
     pool.install(|| {
         let mut w = world::<D>(&s);
         w.parallel = threads > 1;

@@ -54,7 +54,10 @@ fn servo_holds_the_vertical_stress_and_side_walls_stay_put() {
     let mut p = Protocol::<D2>::new(small(&[])).expect("builds");
     run_to(&mut p, Phase::Dissolving);
     let sides: Vec<f64> = p.world.walls[..2].iter().map(|w| w.position).collect();
-    assert!(matches!(p.world.walls[3].mode, WallMode::Servo { .. }), "top wall is servo-controlled");
+    assert!(
+        matches!(p.world.walls[3].mode, WallMode::Servo { .. }),
+        "top wall is servo-controlled"
+    );
     // At equilibrium the top wall's stress is within 1 % of the target.
     let (sv, sh) = wall_stresses(&p);
     assert!(((sv - 1e5) / 1e5).abs() < 0.01, "σv = {sv:.1} Pa");
@@ -78,7 +81,11 @@ fn mass_loss_follows_the_paper_formula() {
     let s0: f64 = r0.iter().map(|r| r * r).sum();
     let s1: f64 = p.world.grains.radius.iter().map(|r| r * r).sum();
     let want = (s0 - s1) / s0;
-    assert!((p.mass_loss() - want).abs() < 1e-14, "{} vs {want}", p.mass_loss());
+    assert!(
+        (p.mass_loss() - want).abs() < 1e-14,
+        "{} vs {want}",
+        p.mass_loss()
+    );
     assert!((psdem::measure::mass_loss::<D2>(&r0, &p.world.grains.radius) - want).abs() < 1e-14);
 }
 
@@ -109,13 +116,35 @@ fn a_small_scene_reaches_its_target_with_quasi_static_stages() {
     assert_eq!(p.phase, Phase::Done);
     assert!(p.mass_loss() >= 0.03, "mass loss {}", p.mass_loss());
     assert!(stages >= 3, "{stages} stages");
-    assert_eq!(p.capped_stages, 0, "no stage should need the step cap on this scene");
-    let r = StageReport::measure(&p, 0.0, 0.0, Wants { strain: true, histograms: true, fabric: true, strain_cells: 20 });
-    assert!(r.metrics.porosity > 0.1 && r.metrics.porosity < 0.3, "porosity {}", r.metrics.porosity);
+    assert_eq!(
+        p.capped_stages, 0,
+        "no stage should need the step cap on this scene"
+    );
+    let r = StageReport::measure(
+        &p,
+        0.0,
+        0.0,
+        Wants {
+            strain: true,
+            histograms: true,
+            fabric: true,
+            strain_cells: 20,
+        },
+    );
+    assert!(
+        r.metrics.porosity > 0.1 && r.metrics.porosity < 0.3,
+        "porosity {}",
+        r.metrics.porosity
+    );
     assert!(r.metrics.coordination >= r.metrics.coordination_real);
     assert!(r.strain.is_some() && r.radius_hist.is_some());
     // K0 from the walls and from the contact stress tensor agree within a few percent.
-    assert!(((r.metrics.k0 - r.metrics.k0_contacts) / r.metrics.k0).abs() < 0.1, "K0 walls {} vs contacts {}", r.metrics.k0, r.metrics.k0_contacts);
+    assert!(
+        ((r.metrics.k0 - r.metrics.k0_contacts) / r.metrics.k0).abs() < 0.1,
+        "K0 walls {} vs contacts {}",
+        r.metrics.k0,
+        r.metrics.k0_contacts
+    );
 }
 
 #[test]
@@ -129,17 +158,30 @@ fn a_checkpoint_continues_bit_for_bit() {
     let path = dir.join("c.json");
     c.save(&path).expect("saves");
     let c = Checkpoint::load(&path, "k").expect("loads");
-    assert!(Checkpoint::load(&path, "other").is_none(), "another key is a miss");
+    assert!(
+        Checkpoint::load(&path, "other").is_none(),
+        "another key is a miss"
+    );
     let mut w = build_world::<D2>(&scene, None).expect("builds");
     c.restore(&mut w).expect("restores");
-    let mut q = Protocol::<D2>::with_world(scene, build_world::<D2>(&small(&[]), None).expect("builds"));
+    let mut q =
+        Protocol::<D2>::with_world(scene, build_world::<D2>(&small(&[]), None).expect("builds"));
     q.resume_compacted(w);
     for _ in 0..3 {
         while p.advance(1000) != Progress::StageDone {}
         while q.advance(1000) != Progress::StageDone {}
     }
     assert_eq!(p.stage, q.stage);
-    let bits = |g: &psdem::world::Grains<D2>| g.pos.iter().flat_map(|v| D2::to_xyz(*v)).map(f64::to_bits).collect::<Vec<_>>();
-    assert!(bits(&p.world.grains) == bits(&q.world.grains), "the restored run diverged");
+    let bits = |g: &psdem::world::Grains<D2>| {
+        g.pos
+            .iter()
+            .flat_map(|v| D2::to_xyz(*v))
+            .map(f64::to_bits)
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        bits(&p.world.grains) == bits(&q.world.grains),
+        "the restored run diverged"
+    );
     std::fs::remove_dir_all(dir).ok();
 }

@@ -152,7 +152,8 @@ impl LiveSimulation for PsdemSim {
                 self.restart(hr, b, "reset")?;
             }
             Command::SetPreset(name) => {
-                let scene = Scene::load(&find_scene(name), &[]).with_context(|| format!("cannot load the preset {name}"))?;
+                let scene = Scene::load(&find_scene(name), &[])
+                    .with_context(|| format!("cannot load the preset {name}"))?;
                 self.preset = name.clone();
                 self.rebuild(scene, &format!("preset {name}"))?;
             }
@@ -160,7 +161,8 @@ impl LiveSimulation for PsdemSim {
                 let mut scene = self.scene.clone();
                 if let GrainsSpec::Generate { count, .. } = &mut scene.file.grains {
                     // Keep the packing density: scale the box with the grain count.
-                    let scale = (*n as f64 / (*count).max(1) as f64).powf(1.0 / scene.file.dim as f64);
+                    let scale =
+                        (*n as f64 / (*count).max(1) as f64).powf(1.0 / scene.file.dim as f64);
                     *count = *n;
                     for s in &mut scene.file.domain.size {
                         *s *= scale;
@@ -192,7 +194,9 @@ impl LiveSimulation for PsdemSim {
             self.last_steps = steps;
             self.last_clock = std::time::Instant::now();
         }
-        if (progress == Progress::StageDone && self.stop_after_stage && phase == Phase::Dissolving) || phase == Phase::Done {
+        if (progress == Progress::StageDone && self.stop_after_stage && phase == Phase::Dissolving)
+            || phase == Phase::Done
+        {
             self.running = false;
             self.stop_after_stage = false;
         }
@@ -226,7 +230,9 @@ impl LiveSimulation for PsdemSim {
     fn controls(&self) -> Controls {
         let (hr, boundary) = self.hr_boundary();
         let grains = match &self.scene.file.grains {
-            GrainsSpec::Generate { count, .. } if self.scene.name.starts_with("demo") => Some(*count),
+            GrainsSpec::Generate { count, .. } if self.scene.name.starts_with("demo") => {
+                Some(*count)
+            }
             _ => None,
         };
         let alpha = with_session!(&self.session, s => s.protocol.alpha);
@@ -249,6 +255,8 @@ impl LiveSimulation for PsdemSim {
 #[cfg(feature = "viewer")]
 pub fn explore_scene(scene: Scene) -> Result<()> {
     let title = format!("psdem — {}", scene.name);
-    super::run_explorer(move |rec| Ok(Box::new(PsdemSim::new(scene, rec)?) as Box<dyn LiveSimulation>), &title)
+    super::run_explorer(
+        move |rec| Ok(Box::new(PsdemSim::new(scene, rec)?) as Box<dyn LiveSimulation>),
+        &title,
+    )
 }
-

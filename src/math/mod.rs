@@ -75,7 +75,10 @@ impl VectorOps for DVec2 {
     }
     #[inline]
     fn abs_signed_by(self, of: Self) -> Self {
-        DVec2::new(sign_or_zero(of.x) * self.x.abs(), sign_or_zero(of.y) * self.y.abs())
+        DVec2::new(
+            sign_or_zero(of.x) * self.x.abs(),
+            sign_or_zero(of.y) * self.y.abs(),
+        )
     }
 }
 
@@ -157,7 +160,10 @@ pub trait Dim: Copy + Send + Sync + Debug + Default + 'static {
     /// The "area" of a wall of extent `lengths` (the other axes' box lengths): in 2D a length
     /// times the unit thickness.
     fn cross_section(box_lengths: Self::Vector, normal_axis: usize) -> f64 {
-        (0..Self::DIM).filter(|&a| a != normal_axis).map(|a| Self::get(box_lengths, a)).product()
+        (0..Self::DIM)
+            .filter(|&a| a != normal_axis)
+            .map(|a| Self::get(box_lengths, a))
+            .product()
     }
     /// An angular vector as `[x, y, z]` (2D: `[0, 0, ω]`).
     fn ang_to_xyz(w: Self::Angular) -> [f64; 3];

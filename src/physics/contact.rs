@@ -43,7 +43,11 @@ pub struct LawConsts {
 impl LawConsts {
     /// Precompute from a material and the current time step.
     pub fn new(m: &Material, dt: f64) -> Self {
-        let zeta = if m.damping.gamma_n > 0.0 { 0.0 } else { damping_ratio(m.damping.restitution) };
+        let zeta = if m.damping.gamma_n > 0.0 {
+            0.0
+        } else {
+            damping_ratio(m.damping.restitution)
+        };
         let mut c = Self {
             hertz: false,
             kn: 0.0,
@@ -64,7 +68,10 @@ impl LawConsts {
                 c.kn = kn;
                 c.kt = ks;
             }
-            ContactLaw::HertzMindlin { shear_modulus: g, poisson: nu } => {
+            ContactLaw::HertzMindlin {
+                shear_modulus: g,
+                poisson: nu,
+            } => {
                 let e = 2.0 * g * (1.0 + nu);
                 c.hertz = true;
                 c.e_gg = e / (2.0 * (1.0 - nu * nu));
@@ -117,7 +124,11 @@ pub struct PairOutput<D: Dim> {
 /// The force of one contact (grain–grain or grain–wall): a pure function.
 #[inline(always)]
 pub fn pair_force<D: Dim>(c: &LawConsts, p: &PairInput<D>) -> PairOutput<D> {
-    if c.hertz { pair_force_law::<D, true>(c, p) } else { pair_force_law::<D, false>(c, p) }
+    if c.hertz {
+        pair_force_law::<D, true>(c, p)
+    } else {
+        pair_force_law::<D, false>(c, p)
+    }
 }
 
 /// [`pair_force`] with the law fixed at compile time (`HERTZ` must equal `c.hertz`), so the hot
@@ -128,14 +139,21 @@ pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>
     let vn = p.vrel.dot(p.n);
     let vt = p.vrel - p.n * vn;
     let (f_el, kt, cn, ct, kn) = if HERTZ {
-        let (e, g) = if p.wall { (c.e_gw, c.g_gw) } else { (c.e_gg, c.g_gg) };
+        let (e, g) = if p.wall {
+            (c.e_gw, c.g_gw)
+        } else {
+            (c.e_gg, c.g_gg)
+        };
         let a = (p.rstar * p.delta).sqrt();
         let sn = 2.0 * e * a;
         let st = 8.0 * g * a;
         let (cn, ct) = if c.gamma_n > 0.0 {
             (c.gamma_n * p.mstar * a, c.gamma_t * p.mstar * a)
         } else {
-            (c.restitution_factor * (sn * p.mstar).sqrt(), c.restitution_factor * (st * p.mstar).sqrt())
+            (
+                c.restitution_factor * (sn * p.mstar).sqrt(),
+                c.restitution_factor * (st * p.mstar).sqrt(),
+            )
         };
         (2.0 / 3.0 * sn * p.delta, st, cn, ct, sn)
     } else {
@@ -168,7 +186,11 @@ pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>
     let fmax = p.mu * fn_.max(0.0);
     let ft2 = ft.length_squared();
     if ft2 > fmax * fmax {
-        ft = if ft2 > 0.0 { ft * (fmax / ft2.sqrt()) } else { ft };
+        ft = if ft2 > 0.0 {
+            ft * (fmax / ft2.sqrt())
+        } else {
+            ft
+        };
         spring = ft - damp;
     }
     PairOutput {
@@ -206,7 +228,16 @@ mod tests {
     }
 
     fn input(delta: f64, vrel: DVec3, ft_old: DVec3, mu: f64) -> PairInput<D3> {
-        PairInput { n: DVec3::X, delta, vrel, rstar: 0.5, mstar: 1.0, ft_old, mu, wall: false }
+        PairInput {
+            n: DVec3::X,
+            delta,
+            vrel,
+            rstar: 0.5,
+            mstar: 1.0,
+            ft_old,
+            mu,
+            wall: false,
+        }
     }
 
     #[test]

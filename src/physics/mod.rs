@@ -51,7 +51,12 @@ pub struct Damping {
 
 impl Default for Damping {
     fn default() -> Self {
-        Self { restitution: 1.0, gamma_n: 0.0, gamma_t: 0.0, local: 0.0 }
+        Self {
+            restitution: 1.0,
+            gamma_n: 0.0,
+            gamma_t: 0.0,
+            local: 0.0,
+        }
     }
 }
 
@@ -95,7 +100,10 @@ impl Material {
         Self {
             density: 2650.0,
             friction: 0.5,
-            law: ContactLaw::HertzMindlin { shear_modulus: 2.9e9, poisson: 0.3 },
+            law: ContactLaw::HertzMindlin {
+                shear_modulus: 2.9e9,
+                poisson: 0.3,
+            },
             damping: Damping::default(),
         }
     }
@@ -103,9 +111,10 @@ impl Material {
     /// Young's modulus E = 2G(1 + ν) for Hertz–Mindlin (None for the linear law).
     pub fn young_modulus(&self) -> Option<f64> {
         match self.law {
-            ContactLaw::HertzMindlin { shear_modulus, poisson } => {
-                Some(2.0 * shear_modulus * (1.0 + poisson))
-            }
+            ContactLaw::HertzMindlin {
+                shear_modulus,
+                poisson,
+            } => Some(2.0 * shear_modulus * (1.0 + poisson)),
             ContactLaw::Linear { .. } => None,
         }
     }

@@ -11,9 +11,10 @@ use super::{ContactLaw, Material};
 pub fn critical_time_step(material: &Material, m_min: f64, r_min: f64, fraction: f64) -> f64 {
     let mut dt = match material.law {
         ContactLaw::Linear { kn, ks } => fraction * (m_min / kn.max(ks)).sqrt(),
-        ContactLaw::HertzMindlin { shear_modulus, poisson } => {
-            fraction * rayleigh_time_step(r_min, material.density, shear_modulus, poisson)
-        }
+        ContactLaw::HertzMindlin {
+            shear_modulus,
+            poisson,
+        } => fraction * rayleigh_time_step(r_min, material.density, shear_modulus, poisson),
     };
     // A mass-proportional dashpot is explicit too: keep γ Δt well below 2.
     let gamma = material.damping.gamma_n.max(material.damping.gamma_t);

@@ -101,7 +101,9 @@ pub fn checkpoint_key(scene: &Scene) -> String {
 
 /// Where a scene's checkpoint lives.
 pub fn checkpoint_path(scene: &Scene) -> PathBuf {
-    let dir = std::env::var_os("PSDEM_CACHE").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("recordings/cache"));
+    let dir = std::env::var_os("PSDEM_CACHE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("recordings/cache"));
     // Named by the key alone, so presets that differ only in dissolution settings share it.
     dir.join(format!("{}.json", checkpoint_key(scene)))
 }
@@ -124,13 +126,21 @@ impl Checkpoint {
             pair_ft: world.pairs.ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
             wall_pairs: world.wall_pairs.clone(),
             wall_ft: world.wall_ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
-            walls: world.walls.iter().map(|w| (w.position.to_bits(), w.velocity.to_bits(), w.mode)).collect(),
+            walls: world
+                .walls
+                .iter()
+                .map(|w| (w.position.to_bits(), w.velocity.to_bits(), w.mode))
+                .collect(),
             force: g.force.iter().map(|&v| b3(D::to_xyz(v))).collect(),
             torque: g.torque.iter().map(|&w| b3(D::ang_to_xyz(w))).collect(),
             sum_fn: bits(&g.sum_fn),
             pair_fn: bits(&world.pairs.fn_),
             wall_fn: bits(&world.wall_fn),
-            wall_state: world.walls.iter().map(|w| (w.force.to_bits(), w.stiffness.to_bits(), w.contacts)).collect(),
+            wall_state: world
+                .walls
+                .iter()
+                .map(|w| (w.force.to_bits(), w.stiffness.to_bits(), w.contacts))
+                .collect(),
             dt: world.dt.to_bits(),
             time: world.time.to_bits(),
             steps: world.steps,
@@ -143,23 +153,48 @@ impl Checkpoint {
             return Err("the checkpoint does not match the scene (dimension or walls)".into());
         }
         let n = self.pos.len();
-        let lens = [self.vel.len(), self.omega.len(), self.radius.len(), self.radius0.len(), self.id.len(), self.force.len(), self.torque.len(), self.sum_fn.len()];
+        let lens = [
+            self.vel.len(),
+            self.omega.len(),
+            self.radius.len(),
+            self.radius0.len(),
+            self.id.len(),
+            self.force.len(),
+            self.torque.len(),
+            self.sum_fn.len(),
+        ];
         let np = self.pair_i.len();
         if lens.iter().any(|&l| l != n)
-            || [self.pair_j.len(), self.pair_ft.len(), self.pair_fn.len()].iter().any(|&l| l != np)
+            || [self.pair_j.len(), self.pair_ft.len(), self.pair_fn.len()]
+                .iter()
+                .any(|&l| l != np)
             || self.wall_ft.len() != self.wall_pairs.len()
             || self.wall_fn.len() != self.wall_pairs.len()
             || self.wall_state.len() != self.walls.len()
         {
             return Err("the checkpoint is inconsistent (array lengths differ)".into());
         }
-        if self.pair_i.iter().chain(&self.pair_j).any(|&k| k as usize >= n) || self.wall_pairs.iter().any(|&(k, w)| k as usize >= n || w as usize >= self.walls.len()) {
+        if self
+            .pair_i
+            .iter()
+            .chain(&self.pair_j)
+            .any(|&k| k as usize >= n)
+            || self
+                .wall_pairs
+                .iter()
+                .any(|&(k, w)| k as usize >= n || w as usize >= self.walls.len())
+        {
             return Err("the checkpoint is inconsistent (contact indices out of range)".into());
         }
         let density = world.material.density;
         let mut g = crate::world::Grains::<D>::default();
         for k in 0..n {
-            g.push(D::from_xyz(f3(self.pos[k])), f64::from_bits(self.radius[k]), density, false);
+            g.push(
+                D::from_xyz(f3(self.pos[k])),
+                f64::from_bits(self.radius[k]),
+                density,
+                false,
+            );
             g.id[k] = self.id[k];
             g.vel[k] = D::from_xyz(f3(self.vel[k]));
             g.omega[k] = D::ang_from_xyz(f3(self.omega[k]));
@@ -177,7 +212,12 @@ impl Checkpoint {
         world.wall_ft = self.wall_ft.iter().map(|&v| D::from_xyz(f3(v))).collect();
         world.pairs.fn_ = floats(&self.pair_fn);
         world.wall_fn = floats(&self.wall_fn);
-        for ((w, &(p, v, m)), &(f, k, c)) in world.walls.iter_mut().zip(&self.walls).zip(&self.wall_state) {
+        for ((w, &(p, v, m)), &(f, k, c)) in world
+            .walls
+            .iter_mut()
+            .zip(&self.walls)
+            .zip(&self.wall_state)
+        {
             w.position = f64::from_bits(p);
             w.velocity = f64::from_bits(v);
             w.mode = m;
@@ -200,7 +240,10 @@ impl Checkpoint {
             std::fs::create_dir_all(dir)?;
         }
         let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_vec(self).map_err(std::io::Error::other)?)?;
+        std::fs::write(
+            &tmp,
+            serde_json::to_vec(self).map_err(std::io::Error::other)?,
+        )?;
         std::fs::rename(tmp, path)
     }
 

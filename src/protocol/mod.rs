@@ -23,8 +23,8 @@ pub use quasi_static::Balance;
 pub use crate::scene::Boundary;
 
 use crate::math::{Dim, VectorOps};
-use crate::scene::{PaperProtocol, ProtocolSpec, Scene, SceneError, build_world};
 use crate::scene::Rng;
+use crate::scene::{PaperProtocol, ProtocolSpec, Scene, SceneError, build_world};
 use crate::world::{Side, WallMode, World};
 
 /// Where the protocol is.
@@ -173,7 +173,10 @@ impl<D: Dim> Protocol<D> {
             stage_shrink: Vec::new(),
             m0_sum: 0.0,
             fraction,
-            friction: (world.material.friction, world.walls.first().map_or(0.0, |w| w.friction)),
+            friction: (
+                world.material.friction,
+                world.walls.first().map_or(0.0, |w| w.friction),
+            ),
             gravity: world.gravity,
             damping: world.material.damping.local,
             frame_next: 0.0,
@@ -183,7 +186,13 @@ impl<D: Dim> Protocol<D> {
         // Watchdog: kinetic energy beyond all grains moving at 10 m/s (or 10× a free run's
         // initial energy) is a numerical blow-up, never physics in these scenes.
         let density = p.world.material.density;
-        let mass: f64 = p.world.grains.radius0.iter().map(|&r| density * D::grain_volume(r)).sum();
+        let mass: f64 = p
+            .world
+            .grains
+            .radius0
+            .iter()
+            .map(|&r| density * D::grain_volume(r))
+            .sum();
         p.energy_bound = (0.5 * mass * 100.0).max(10.0 * p.world.grains.kinetic_energy());
         match p.scene.file.protocol.clone() {
             ProtocolSpec::FreeRun { frame_interval, .. } => {
@@ -222,7 +231,14 @@ impl<D: Dim> Protocol<D> {
         if self.m0_sum <= 0.0 {
             return 0.0;
         }
-        1.0 - self.world.grains.radius.iter().map(|&r| r.powi(D::DIM as i32)).sum::<f64>() / self.m0_sum
+        1.0 - self
+            .world
+            .grains
+            .radius
+            .iter()
+            .map(|&r| r.powi(D::DIM as i32))
+            .sum::<f64>()
+            / self.m0_sum
     }
 
     /// Height of the packing: the top wall if present, else the mean top of the highest 1 % of
@@ -230,11 +246,21 @@ impl<D: Dim> Protocol<D> {
     pub fn height(&self) -> f64 {
         let w = &self.world;
         let v = D::VERTICAL;
-        let bottom = w.walls.iter().find(|x| x.axis == v && x.side == Side::Lower).map_or(0.0, |x| x.position);
-        if let Some(top) = w.walls.iter().find(|x| x.axis == v && x.side == Side::Upper && x.present()) {
+        let bottom = w
+            .walls
+            .iter()
+            .find(|x| x.axis == v && x.side == Side::Lower)
+            .map_or(0.0, |x| x.position);
+        if let Some(top) = w
+            .walls
+            .iter()
+            .find(|x| x.axis == v && x.side == Side::Upper && x.present())
+        {
             return top.position - bottom;
         }
-        let mut tops: Vec<f64> = (0..w.grains.len()).map(|k| D::get(w.grains.pos[k], v) + w.grains.radius[k]).collect();
+        let mut tops: Vec<f64> = (0..w.grains.len())
+            .map(|k| D::get(w.grains.pos[k], v) + w.grains.radius[k])
+            .collect();
         if tops.is_empty() {
             return 0.0;
         }
@@ -245,19 +271,27 @@ impl<D: Dim> Protocol<D> {
 
     /// Settlement Δh/h0 since dissolution began (positive = the packing got shorter).
     pub fn settlement(&self) -> f64 {
-        if self.h0 > 0.0 { (self.h0 - self.height()) / self.h0 } else { 0.0 }
+        if self.h0 > 0.0 {
+            (self.h0 - self.height()) / self.h0
+        } else {
+            0.0
+        }
     }
 
     /// Confining pressure for the inertial number (Pa).
     fn pressure(&self) -> f64 {
         let pp = self.params();
         match self.phase {
-            Phase::Compacting | Phase::Dissolving if self.boundary != Boundary::FreeSurface => pp.stress,
+            Phase::Compacting | Phase::Dissolving if self.boundary != Boundary::FreeSurface => {
+                pp.stress
+            }
             _ => {
                 // Self weight at mid-height as the least confinement that applies.
                 let rho = self.world.material.density;
                 let g = self.gravity.length();
-                (self.world.mean_wall_stress()).max(0.5 * rho * g * self.height() * 0.6).max(1.0)
+                (self.world.mean_wall_stress())
+                    .max(0.5 * rho * g * self.height() * 0.6)
+                    .max(1.0)
             }
         }
     }
@@ -283,7 +317,9 @@ impl<D: Dim> Protocol<D> {
     fn tick(&mut self) -> Progress {
         if self.world.steps % CHECK_EVERY == 0 && self.phase != Phase::Done {
             if let Err(e) = self.world.check_health(self.energy_bound) {
-                let hint = if self.phase == Phase::Forming && matches!(e, crate::world::HealthError::Runaway { .. }) {
+                let hint = if self.phase == Phase::Forming
+                    && matches!(e, crate::world::HealthError::Runaway { .. })
+                {
                     format!(
                         " — during formation: the grains grow faster than the packing relaxes (growth takes {} steps, and stiff contacts make each step short); raise protocol.growth_steps",
                         self.params().growth_steps
@@ -332,7 +368,8 @@ impl<D: Dim> Protocol<D> {
                 }
                 let after = self.growth_end.map_or(0, |e| self.phase_steps - e);
                 let relaxed = !self.growing
-                    && (after >= (pp.growth_steps / 10).max(CHECK_EVERY) || (self.phase_steps % CHECK_EVERY == 0 && self.balanced()));
+                    && (after >= (pp.growth_steps / 10).max(CHECK_EVERY)
+                        || (self.phase_steps % CHECK_EVERY == 0 && self.balanced()));
                 if relaxed || self.phase_steps >= 2 * pp.growth_steps.max(1) + pp.max_steps {
                     self.note_cap("formation", relaxed);
                     self.begin_settling();
@@ -354,7 +391,9 @@ impl<D: Dim> Protocol<D> {
             Phase::Compacting => {
                 self.world.step();
                 self.phase_steps += 1;
-                let done = self.phase_steps % CHECK_EVERY == 0 && self.stress_reached(&pp) && self.balanced();
+                let done = self.phase_steps % CHECK_EVERY == 0
+                    && self.stress_reached(&pp)
+                    && self.balanced();
                 if done || self.phase_steps >= pp.max_steps {
                     self.note_cap("compaction", done);
                     self.events.push(format!(
@@ -405,16 +444,23 @@ impl<D: Dim> Protocol<D> {
         self.growth_done_steps += 1;
         if all_done {
             self.growing = false;
-            self.events.push(format!("grains at full size after {} steps", self.phase_steps));
+            self.events.push(format!(
+                "grains at full size after {} steps",
+                self.phase_steps
+            ));
         }
         if all_done || self.growth_done_steps % 100 == 0 {
-            self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+            self.world
+                .update_time_step(self.scene.file.time.dt, self.fraction);
         }
     }
 
     fn tick_free_run(&mut self) -> Progress {
         let (duration, interval) = match self.scene.file.protocol {
-            ProtocolSpec::FreeRun { duration, frame_interval } => (duration, frame_interval),
+            ProtocolSpec::FreeRun {
+                duration,
+                frame_interval,
+            } => (duration, frame_interval),
             ProtocolSpec::Paper(_) => (0.0, 0.0),
         };
         if self.world.time >= duration {
@@ -438,7 +484,8 @@ impl<D: Dim> Protocol<D> {
                 self.phase_steps, b.unbalanced_ratio, b.inertial_number
             ));
         } else {
-            self.events.push(format!("{what} done after {} steps", self.phase_steps));
+            self.events
+                .push(format!("{what} done after {} steps", self.phase_steps));
         }
     }
 
@@ -453,7 +500,9 @@ impl<D: Dim> Protocol<D> {
     }
 
     fn servo_walls(&self) -> Vec<usize> {
-        (0..self.world.walls.len()).filter(|&w| matches!(self.world.walls[w].mode, WallMode::Servo { .. })).collect()
+        (0..self.world.walls.len())
+            .filter(|&w| matches!(self.world.walls[w].mode, WallMode::Servo { .. }))
+            .collect()
     }
 
     fn servo_stress(&self) -> f64 {
@@ -465,7 +514,9 @@ impl<D: Dim> Protocol<D> {
     }
 
     fn stress_reached(&self, pp: &PaperProtocol) -> bool {
-        self.servo_walls().iter().all(|&w| (self.world.wall_stress(w) - pp.stress).abs() <= pp.stress_tolerance * pp.stress)
+        self.servo_walls().iter().all(|&w| {
+            (self.world.wall_stress(w) - pp.stress).abs() <= pp.stress_tolerance * pp.stress
+        })
     }
 
     fn begin_compacting(&mut self, pp: &PaperProtocol) {
@@ -517,7 +568,9 @@ impl<D: Dim> Protocol<D> {
     /// and boundary. Returns false when there is no compacted packing yet, or when the
     /// boundary needs another compaction (isotropic ↔ confined): then the caller rebuilds.
     pub fn restart_dissolution(&mut self, hr: f64, boundary: Boundary) -> bool {
-        let Some(packed) = self.compacted.clone() else { return false };
+        let Some(packed) = self.compacted.clone() else {
+            return false;
+        };
         let iso = |b: Boundary| b == Boundary::Isotropic;
         if iso(boundary) != iso(self.boundary) {
             return false;
@@ -583,7 +636,11 @@ impl<D: Dim> Protocol<D> {
         let g = &mut self.world.grains;
         for k in 0..g.len() {
             let f = g.sum_fn[k].max(0.0);
-            let rate = if beta == 1.0 { alpha * f } else { alpha * f.powf(beta) };
+            let rate = if beta == 1.0 {
+                alpha * f
+            } else {
+                alpha * f.powf(beta)
+            };
             let cap = ds.max_shrink_fraction * g.radius0[k] - self.stage_shrink[k];
             let dr = (rate * dt).min(cap.max(0.0));
             if dr > 0.0 {
@@ -613,9 +670,13 @@ impl<D: Dim> Protocol<D> {
         self.last_equilibration_steps = self.phase_steps;
         self.stage += 1;
         self.remove_dissolved();
-        self.world.update_time_step(self.scene.file.time.dt, self.fraction);
+        self.world
+            .update_time_step(self.scene.file.time.dt, self.fraction);
         let ds = &self.scene.file.dissolution;
-        if self.mass_loss() >= ds.target_mass_loss || self.stage >= ds.max_stages || self.world.grains.is_empty() {
+        if self.mass_loss() >= ds.target_mass_loss
+            || self.stage >= ds.max_stages
+            || self.world.grains.is_empty()
+        {
             self.phase = Phase::Done;
             self.events.push(format!(
                 "dissolution done: ΔM/M0 = {:.3} after {} stages ({} capped)",
@@ -634,7 +695,9 @@ impl<D: Dim> Protocol<D> {
     fn remove_dissolved(&mut self) {
         let frac = self.scene.file.dissolution.removal_fraction;
         let g = &self.world.grains;
-        let keep: Vec<bool> = (0..g.len()).map(|k| g.radius[k] >= frac * g.radius0[k] && g.radius[k] > 0.0).collect();
+        let keep: Vec<bool> = (0..g.len())
+            .map(|k| g.radius[k] >= frac * g.radius0[k] && g.radius[k] > 0.0)
+            .collect();
         if keep.iter().all(|&k| k) {
             return;
         }
@@ -651,6 +714,7 @@ impl<D: Dim> Protocol<D> {
         });
         let n = self.world.remove_grains(&keep);
         self.removed_grains += n;
-        self.events.push(format!("{n} grain(s) dissolved away and were removed"));
+        self.events
+            .push(format!("{n} grain(s) dissolved away and were removed"));
     }
 }

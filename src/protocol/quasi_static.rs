@@ -51,7 +51,13 @@ impl<D: Dim> World<D> {
         let mean_f = f_sum / n as f64;
         let v_rms = (v2 / n as f64).sqrt();
         Balance {
-            unbalanced_ratio: if mean_c > 0.0 { mean_f / mean_c } else if mean_f > 0.0 { f64::INFINITY } else { 0.0 },
+            unbalanced_ratio: if mean_c > 0.0 {
+                mean_f / mean_c
+            } else if mean_f > 0.0 {
+                f64::INFINITY
+            } else {
+                0.0
+            },
             inertial_number: v_rms * (self.material.density / pressure.max(1.0)).sqrt(),
             v_rms,
             mean_contact_force: mean_c,

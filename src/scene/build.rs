@@ -19,24 +19,47 @@ pub fn default_fraction(law: &ContactLaw) -> f64 {
 impl Scene {
     /// The grains of the scene as they enter the world (generated, read or listed).
     /// `csv_override` replaces the scene's grain source (the `bench --grains` option).
-    pub fn grain_inits(&self, csv_override: Option<&[[f64; 4]]>) -> Result<Vec<GrainInit>, SceneError> {
+    pub fn grain_inits(
+        &self,
+        csv_override: Option<&[[f64; 4]]>,
+    ) -> Result<Vec<GrainInit>, SceneError> {
         let dim = self.file.dim as usize;
         let from_rows = |rows: &[[f64; 4]]| -> Vec<GrainInit> {
             rows.iter()
-                .map(|r| GrainInit { pos: [r[0], r[1], r[2]], r: r[3], r_final: r[3], vel: [0.0; 3], spin: [0.0; 3], blocked: false })
+                .map(|r| GrainInit {
+                    pos: [r[0], r[1], r[2]],
+                    r: r[3],
+                    r_final: r[3],
+                    vel: [0.0; 3],
+                    spin: [0.0; 3],
+                    blocked: false,
+                })
                 .collect()
         };
         if let Some(rows) = csv_override {
             return Ok(from_rows(rows));
         }
         match &self.file.grains {
-            GrainsSpec::Generate { count, r_min, r_max, initial_scale } => {
+            GrainsSpec::Generate {
+                count,
+                r_min,
+                r_max,
+                initial_scale,
+            } => {
                 let mut rng = Rng::new(self.file.seed);
-                random_placement(*count, *r_min, *r_max, *initial_scale, &self.file.domain.size, &mut rng)
-                    .map_err(|m| self.err("grains.count", m))
+                random_placement(
+                    *count,
+                    *r_min,
+                    *r_max,
+                    *initial_scale,
+                    &self.file.domain.size,
+                    &mut rng,
+                )
+                .map_err(|m| self.err("grains.count", m))
             }
             GrainsSpec::Csv { path } => {
-                let rows = super::read_csv(&self.resolve(path), dim).map_err(|m| self.err("grains.path", m))?;
+                let rows = super::read_csv(&self.resolve(path), dim)
+                    .map_err(|m| self.err("grains.path", m))?;
                 Ok(from_rows(&rows))
             }
             GrainsSpec::List { list } => Ok(list
@@ -54,7 +77,14 @@ impl Scene {
                     } else {
                         s[..g.spin.len()].copy_from_slice(&g.spin);
                     }
-                    GrainInit { pos: p, r: g.r, r_final: g.r, vel: v, spin: s, blocked: g.blocked }
+                    GrainInit {
+                        pos: p,
+                        r: g.r,
+                        r_final: g.r,
+                        vel: v,
+                        spin: s,
+                        blocked: g.blocked,
+                    }
                 })
                 .collect()),
         }
@@ -63,10 +93,16 @@ impl Scene {
 
 /// Build the world of a scene (dimension `D` must match `scene.file.dim`). Gravity is set as
 /// the scene says; the paper protocol switches it off for formation itself.
-pub fn build_world<D: Dim>(scene: &Scene, csv_override: Option<&[[f64; 4]]>) -> Result<World<D>, SceneError> {
+pub fn build_world<D: Dim>(
+    scene: &Scene,
+    csv_override: Option<&[[f64; 4]]>,
+) -> Result<World<D>, SceneError> {
     let f = &scene.file;
     if f.dim as usize != D::DIM {
-        return Err(scene.err("dim", format!("internal: a {}D world for a {}D scene", D::DIM, f.dim)));
+        return Err(scene.err(
+            "dim",
+            format!("internal: a {}D world for a {}D scene", D::DIM, f.dim),
+        ));
     }
     let size = &f.domain.size;
     let mut walls = Vec::new();
@@ -84,7 +120,9 @@ pub fn build_world<D: Dim>(scene: &Scene, csv_override: Option<&[[f64; 4]]>) -> 
     }
     for m in &f.domain.moving {
         for w in wall_indices(&m.wall, D::DIM).unwrap_or_default() {
-            walls[w].mode = WallMode::Moving { velocity: m.velocity };
+            walls[w].mode = WallMode::Moving {
+                velocity: m.velocity,
+            };
             walls[w].velocity = m.velocity;
         }
     }
@@ -107,7 +145,12 @@ pub fn build_world<D: Dim>(scene: &Scene, csv_override: Option<&[[f64; 4]]>) -> 
     let r_mean = inits.iter().map(|g| g.r_final).sum::<f64>() / n;
     world.skin = f.time.skin * r_mean.max(1e-12);
     world.parallel = f.time.threads != 1;
-    world.update_time_step(f.time.dt, f.time.fraction.unwrap_or_else(|| default_fraction(&f.material.law)));
+    world.update_time_step(
+        f.time.dt,
+        f.time
+            .fraction
+            .unwrap_or_else(|| default_fraction(&f.material.law)),
+    );
     world.refresh_forces();
     Ok(world)
 }
@@ -130,7 +173,11 @@ fn sort_spatially(inits: &mut [GrainInit], dim: usize) {
 
 /// A spin from `[wz, _, _]` in 2D or `[wx, wy, wz]` in 3D.
 fn spin<D: Dim>(s: [f64; 3]) -> D::Angular {
-    if D::DIM == 2 { D::ang_from_xyz([0.0, 0.0, s[0]]) } else { D::ang_from_xyz(s) }
+    if D::DIM == 2 {
+        D::ang_from_xyz([0.0, 0.0, s[0]])
+    } else {
+        D::ang_from_xyz(s)
+    }
 }
 
 impl<D: Dim> World<D> {
@@ -149,7 +196,12 @@ impl<D: Dim> World<D> {
         }
         let r0_mean = g.radius0.iter().sum::<f64>() / g.len() as f64;
         let floor = 0.01 * r0_mean;
-        let r_min = g.radius.iter().copied().fold(f64::INFINITY, f64::min).max(floor);
+        let r_min = g
+            .radius
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
+            .max(floor);
         let m_min = self.material.density * D::grain_volume(r_min);
         self.dt = critical_time_step(&self.material, m_min, r_min, fraction);
     }

@@ -156,7 +156,12 @@ pub struct TimeSpec {
 
 impl Default for TimeSpec {
     fn default() -> Self {
-        Self { fraction: None, dt: None, skin: 0.2, threads: 0 }
+        Self {
+            fraction: None,
+            dt: None,
+            skin: 0.2,
+            threads: 0,
+        }
     }
 }
 
@@ -175,7 +180,11 @@ pub enum Boundary {
 
 impl Boundary {
     /// All three, in the order a menu shows them.
-    pub const ALL: [Boundary; 3] = [Boundary::ZeroLateralStrain, Boundary::FreeSurface, Boundary::Isotropic];
+    pub const ALL: [Boundary; 3] = [
+        Boundary::ZeroLateralStrain,
+        Boundary::FreeSurface,
+        Boundary::Isotropic,
+    ];
 
     /// A label for people.
     pub fn label(self) -> &'static str {

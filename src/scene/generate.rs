@@ -59,10 +59,15 @@ pub fn random_placement(
     rng: &mut Rng,
 ) -> Result<Vec<GrainInit>, String> {
     let dim = size.len();
-    let mut finals: Vec<f64> = (0..count).map(|_| rng.range(r_min, r_max.max(r_min))).collect();
+    let mut finals: Vec<f64> = (0..count)
+        .map(|_| rng.range(r_min, r_max.max(r_min)))
+        .collect();
     finals.sort_by(|a, b| b.total_cmp(a));
     let h = 2.0 * r_max * scale;
-    let dims: Vec<usize> = size.iter().map(|&s| ((s / h).floor() as usize).max(1)).collect();
+    let dims: Vec<usize> = size
+        .iter()
+        .map(|&s| ((s / h).floor() as usize).max(1))
+        .collect();
     let cells: usize = dims.iter().product();
     let mut grid: Vec<Vec<u32>> = vec![Vec::new(); cells];
     let mut out: Vec<GrainInit> = Vec::with_capacity(count);
@@ -91,7 +96,13 @@ pub fn random_placement(
             let c = cell_of(&p);
             let mut ok = true;
             let lo = |a: usize| if a < dim { c[a].saturating_sub(1) } else { 0 };
-            let hi = |a: usize| if a < dim { (c[a] + 1).min(dims[a] - 1) } else { 0 };
+            let hi = |a: usize| {
+                if a < dim {
+                    (c[a] + 1).min(dims[a] - 1)
+                } else {
+                    0
+                }
+            };
             'search: for z in lo(2)..=hi(2) {
                 for y in lo(1)..=hi(1) {
                     for x in lo(0)..=hi(0) {
@@ -108,7 +119,14 @@ pub fn random_placement(
             }
             if ok {
                 grid[flat(c)].push(out.len() as u32);
-                out.push(GrainInit { pos: p, r, r_final: rf, vel: [0.0; 3], spin: [0.0; 3], blocked: false });
+                out.push(GrainInit {
+                    pos: p,
+                    r,
+                    r_final: rf,
+                    vel: [0.0; 3],
+                    spin: [0.0; 3],
+                    blocked: false,
+                });
                 placed = true;
                 break;
             }
@@ -126,26 +144,62 @@ pub fn random_placement(
 /// Read grains from a CSV file with a header naming the columns `x,y,z,r` (any order, extra
 /// columns ignored; `z` may be left out in 2D). Returns `[x, y, z, r]` rows.
 pub fn read_csv(path: &Path, dim: usize) -> Result<Vec<[f64; 4]>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let (_, header) = lines.next().ok_or_else(|| format!("{} is empty: expected a header `x,y,z,r`", path.display()))?;
-    let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| format!("{} is empty: expected a header `x,y,z,r`", path.display()))?;
+    let names: Vec<String> = header
+        .split(',')
+        .map(|s| s.trim().to_ascii_lowercase())
+        .collect();
     let col = |n: &str| names.iter().position(|h| h == n);
-    let need: &[&str] = if dim == 2 { &["x", "y", "r"] } else { &["x", "y", "z", "r"] };
+    let need: &[&str] = if dim == 2 {
+        &["x", "y", "r"]
+    } else {
+        &["x", "y", "z", "r"]
+    };
     for n in need {
         if col(n).is_none() {
-            return Err(format!("{}: the header `{header}` has no column `{n}` (expected x,y,z,r)", path.display()));
+            return Err(format!(
+                "{}: the header `{header}` has no column `{n}` (expected x,y,z,r)",
+                path.display()
+            ));
         }
     }
-    let (cx, cy, cr) = (col("x").unwrap_or(0), col("y").unwrap_or(1), col("r").unwrap_or(3));
+    let (cx, cy, cr) = (
+        col("x").unwrap_or(0),
+        col("y").unwrap_or(1),
+        col("r").unwrap_or(3),
+    );
     let cz = col("z");
     let mut rows = Vec::new();
     for (ln, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let get = |c: usize, n: &str| -> Result<f64, String> {
-            let s = fields.get(c).ok_or_else(|| format!("{} line {}: missing column `{n}`", path.display(), ln + 1))?;
-            let v: f64 = s.parse().map_err(|_| format!("{} line {}: `{s}` in column `{n}` is not a number", path.display(), ln + 1))?;
-            if v.is_finite() { Ok(v) } else { Err(format!("{} line {}: column `{n}` is not finite ({s})", path.display(), ln + 1)) }
+            let s = fields.get(c).ok_or_else(|| {
+                format!("{} line {}: missing column `{n}`", path.display(), ln + 1)
+            })?;
+            let v: f64 = s.parse().map_err(|_| {
+                format!(
+                    "{} line {}: `{s}` in column `{n}` is not a number",
+                    path.display(),
+                    ln + 1
+                )
+            })?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!(
+                    "{} line {}: column `{n}` is not finite ({s})",
+                    path.display(),
+                    ln + 1
+                ))
+            }
         };
         let z = match (cz, dim) {
             (Some(c), 3) => get(c, "z")?,
@@ -153,7 +207,11 @@ pub fn read_csv(path: &Path, dim: usize) -> Result<Vec<[f64; 4]>, String> {
         };
         let r = get(cr, "r")?;
         if r <= 0.0 {
-            return Err(format!("{} line {}: radius must be positive, got {r}", path.display(), ln + 1));
+            return Err(format!(
+                "{} line {}: radius must be positive, got {r}",
+                path.display(),
+                ln + 1
+            ));
         }
         rows.push([get(cx, "x")?, get(cy, "y")?, z, r]);
     }
@@ -166,12 +224,15 @@ mod tests {
 
     #[test]
     fn placement_is_seeded_and_overlap_free() {
-        let a = random_placement(400, 1.0, 1.5, 0.5, &[60.0, 60.0], &mut Rng::new(3)).expect("fits");
-        let b = random_placement(400, 1.0, 1.5, 0.5, &[60.0, 60.0], &mut Rng::new(3)).expect("fits");
+        let a =
+            random_placement(400, 1.0, 1.5, 0.5, &[60.0, 60.0], &mut Rng::new(3)).expect("fits");
+        let b =
+            random_placement(400, 1.0, 1.5, 0.5, &[60.0, 60.0], &mut Rng::new(3)).expect("fits");
         assert_eq!(a, b);
         for i in 0..a.len() {
             for j in i + 1..a.len() {
-                let d = ((a[i].pos[0] - a[j].pos[0]).powi(2) + (a[i].pos[1] - a[j].pos[1]).powi(2)).sqrt();
+                let d = ((a[i].pos[0] - a[j].pos[0]).powi(2) + (a[i].pos[1] - a[j].pos[1]).powi(2))
+                    .sqrt();
                 assert!(d >= a[i].r + a[j].r);
             }
             assert!(a[i].pos[0] >= a[i].r && a[i].pos[0] <= 60.0 - a[i].r);
@@ -180,7 +241,8 @@ mod tests {
 
     #[test]
     fn overfull_box_is_an_error_not_a_hang() {
-        let e = random_placement(2000, 1.0, 1.0, 1.0, &[20.0, 20.0], &mut Rng::new(1)).expect_err("cannot fit");
+        let e = random_placement(2000, 1.0, 1.0, 1.0, &[20.0, 20.0], &mut Rng::new(1))
+            .expect_err("cannot fit");
         assert!(e.contains("could place only"), "{e}");
     }
 
@@ -195,6 +257,10 @@ mod tests {
         std::fs::write(&p, "x,y,z,r\n0,0,0,NaN\n").expect("write");
         assert!(read_csv(&p, 3).expect_err("nan").contains("line 2"));
         std::fs::write(&p, "x,y,z,r\n0,0\n").expect("write");
-        assert!(read_csv(&p, 3).expect_err("short").contains("missing column"));
+        assert!(
+            read_csv(&p, 3)
+                .expect_err("short")
+                .contains("missing column")
+        );
     }
 }

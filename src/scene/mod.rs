@@ -8,8 +8,8 @@ mod file;
 mod generate;
 
 pub use build::build_world;
-pub use file::*;
 pub use build::default_fraction;
+pub use file::*;
 pub use generate::{GrainInit, Rng, read_csv};
 
 use std::path::{Path, PathBuf};
@@ -51,7 +51,11 @@ impl Scene {
             message: format!("cannot read the scene file: {e}"),
         })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scene").to_owned();
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("scene")
+            .to_owned();
         Self::from_str(&text, &origin, base_dir, &stem, sets)
     }
 
@@ -70,16 +74,24 @@ impl Scene {
         };
         // Parse straight from the text first: its errors carry line and column.
         let mut file: SceneFile = toml::from_str(text).map_err(|e| {
-            err("-", format!("not a valid scene: {}", e.to_string().trim_end()))
+            err(
+                "-",
+                format!("not a valid scene: {}", e.to_string().trim_end()),
+            )
         })?;
         if !sets.is_empty() {
-            let mut value: toml::Value = toml::from_str(text).map_err(|e| err("-", e.to_string()))?;
+            let mut value: toml::Value =
+                toml::from_str(text).map_err(|e| err("-", e.to_string()))?;
             for s in sets {
                 apply_set(&mut value, s).map_err(|m| err(&format!("--set {s}"), m))?;
             }
             // A [protocol] table made by --set takes the default kind, the paper's protocol.
-            if let Some(p) = value.get_mut("protocol").and_then(toml::Value::as_table_mut) {
-                p.entry("kind").or_insert_with(|| toml::Value::String("paper".into()));
+            if let Some(p) = value
+                .get_mut("protocol")
+                .and_then(toml::Value::as_table_mut)
+            {
+                p.entry("kind")
+                    .or_insert_with(|| toml::Value::String("paper".into()));
             }
             file = value.try_into().map_err(|e: toml::de::Error| {
                 // Name the override the message is about when one matches.
@@ -89,11 +101,19 @@ impl Scene {
                     .filter_map(|s| s.split_once('=').map(|(k, _)| k.trim()))
                     .find(|k| k.rsplit('.').next().is_some_and(|leaf| msg.contains(leaf)))
                     .map_or_else(|| "--set".to_owned(), |k| k.to_owned());
-                err(&key, format!("{msg} (after applying --set {})", sets.join(", --set ")))
+                err(
+                    &key,
+                    format!("{msg} (after applying --set {})", sets.join(", --set ")),
+                )
             })?;
         }
         let name = file.name.clone().unwrap_or_else(|| default_name.to_owned());
-        let scene = Scene { name, origin: origin.to_owned(), base_dir, file };
+        let scene = Scene {
+            name,
+            origin: origin.to_owned(),
+            base_dir,
+            file,
+        };
         scene.validate()?;
         Ok(scene)
     }
@@ -101,11 +121,19 @@ impl Scene {
     /// Resolve a path written in the scene relative to the scene's folder.
     pub fn resolve(&self, p: &str) -> PathBuf {
         let p = Path::new(p);
-        if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
     }
 
     fn err(&self, key: &str, message: impl Into<String>) -> SceneError {
-        SceneError { file: self.origin.clone(), key: key.to_owned(), message: message.into() }
+        SceneError {
+            file: self.origin.clone(),
+            key: key.to_owned(),
+            message: message.into(),
+        }
     }
 
     /// Check every value against what is allowed.
@@ -116,7 +144,11 @@ impl Scene {
             return Err(self.err("dim", format!("must be 2 or 3, got {}", f.dim)));
         }
         let positive = |key: &str, v: f64| -> Result<(), SceneError> {
-            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(self.err(key, format!("must be a positive number, got {v}"))) }
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(self.err(key, format!("must be a positive number, got {v}")))
+            }
         };
         let in_range = |key: &str, v: f64, lo: f64, hi: f64| -> Result<(), SceneError> {
             if v.is_finite() && v >= lo && v <= hi {
@@ -126,7 +158,13 @@ impl Scene {
             }
         };
         if f.domain.size.len() != dim {
-            return Err(self.err("box.size", format!("needs {dim} numbers for a {dim}D scene, got {}", f.domain.size.len())));
+            return Err(self.err(
+                "box.size",
+                format!(
+                    "needs {dim} numbers for a {dim}D scene, got {}",
+                    f.domain.size.len()
+                ),
+            ));
         }
         for (a, &s) in f.domain.size.iter().enumerate() {
             positive(&format!("box.size[{a}]"), s)?;
@@ -135,13 +173,21 @@ impl Scene {
         in_range("box.gravity", f.domain.gravity, 0.0, 1e4)?;
         for name in &f.domain.open {
             if wall_indices(name, dim).is_none() {
-                return Err(self.err("box.open", format!("unknown wall `{name}`: use {}", wall_names(dim))));
+                return Err(self.err(
+                    "box.open",
+                    format!("unknown wall `{name}`: use {}", wall_names(dim)),
+                ));
             }
         }
         for m in &f.domain.moving {
             match wall_indices(&m.wall, dim) {
                 Some(w) if w.len() == 1 => {}
-                _ => return Err(self.err("box.moving.wall", format!("unknown wall `{}`: use {}", m.wall, wall_names(dim)))),
+                _ => {
+                    return Err(self.err(
+                        "box.moving.wall",
+                        format!("unknown wall `{}`: use {}", m.wall, wall_names(dim)),
+                    ));
+                }
             }
             if !m.velocity.is_finite() {
                 return Err(self.err("box.moving.velocity", "must be finite"));
@@ -156,14 +202,20 @@ impl Scene {
                 positive("material.law.kn", kn)?;
                 positive("material.law.ks", ks)?;
             }
-            ContactLaw::HertzMindlin { shear_modulus, poisson } => {
+            ContactLaw::HertzMindlin {
+                shear_modulus,
+                poisson,
+            } => {
                 positive("material.law.shear_modulus", shear_modulus)?;
                 in_range("material.law.poisson", poisson, 0.0, 0.499)?;
             }
         }
         let d = &mat.damping;
         if !(d.restitution > 0.0 && d.restitution <= 1.0) {
-            return Err(self.err("material.damping.restitution", format!("must lie in (0, 1], got {}", d.restitution)));
+            return Err(self.err(
+                "material.damping.restitution",
+                format!("must lie in (0, 1], got {}", d.restitution),
+            ));
         }
         in_range("material.damping.gamma_n", d.gamma_n, 0.0, 1e15)?;
         in_range("material.damping.gamma_t", d.gamma_t, 0.0, 1e15)?;
@@ -188,7 +240,10 @@ impl Scene {
                     return Err(self.err("protocol.max_steps", "must be at least 1"));
                 }
             }
-            ProtocolSpec::FreeRun { duration, frame_interval } => {
+            ProtocolSpec::FreeRun {
+                duration,
+                frame_interval,
+            } => {
                 positive("protocol.duration", *duration)?;
                 in_range("protocol.frame_interval", *frame_interval, 0.0, f64::MAX)?;
             }
@@ -196,15 +251,37 @@ impl Scene {
         let ds = &f.dissolution;
         in_range("dissolution.alpha", ds.alpha, 0.0, f64::MAX)?;
         in_range("dissolution.beta", ds.beta, 1.0, 2.0)?;
-        in_range("dissolution.target_mass_loss", ds.target_mass_loss, 1e-6, 0.99)?;
-        in_range("dissolution.max_shrink_fraction", ds.max_shrink_fraction, 1e-9, 0.1)?;
-        in_range("dissolution.removal_fraction", ds.removal_fraction, 0.0, 0.9)?;
+        in_range(
+            "dissolution.target_mass_loss",
+            ds.target_mass_loss,
+            1e-6,
+            0.99,
+        )?;
+        in_range(
+            "dissolution.max_shrink_fraction",
+            ds.max_shrink_fraction,
+            1e-9,
+            0.1,
+        )?;
+        in_range(
+            "dissolution.removal_fraction",
+            ds.removal_fraction,
+            0.0,
+            0.9,
+        )?;
         if ds.shrink_steps == 0 {
             return Err(self.err("dissolution.shrink_steps", "must be at least 1"));
         }
         for (c, circle) in f.measure.circles.iter().enumerate() {
             if circle.len() != dim + 1 {
-                return Err(self.err(&format!("measure.circles[{c}]"), format!("needs {} numbers (centre fractions and radius fraction), got {}", dim + 1, circle.len())));
+                return Err(self.err(
+                    &format!("measure.circles[{c}]"),
+                    format!(
+                        "needs {} numbers (centre fractions and radius fraction), got {}",
+                        dim + 1,
+                        circle.len()
+                    ),
+                ));
             }
             for &v in circle {
                 in_range(&format!("measure.circles[{c}]"), v, 0.0, 1.0)?;
@@ -215,29 +292,52 @@ impl Scene {
 
     fn validate_grains(&self, dim: usize) -> Result<(), SceneError> {
         match &self.file.grains {
-            GrainsSpec::Generate { count, r_min, r_max, initial_scale } => {
+            GrainsSpec::Generate {
+                count,
+                r_min,
+                r_max,
+                initial_scale,
+            } => {
                 if *count > 10_000_000 {
-                    return Err(self.err("grains.count", format!("{count} grains is more than psdem handles (10 million)")));
+                    return Err(self.err(
+                        "grains.count",
+                        format!("{count} grains is more than psdem handles (10 million)"),
+                    ));
                 }
                 if !(r_min.is_finite() && *r_min > 0.0) {
-                    return Err(self.err("grains.r_min", format!("must be a positive number, got {r_min}")));
+                    return Err(self.err(
+                        "grains.r_min",
+                        format!("must be a positive number, got {r_min}"),
+                    ));
                 }
                 if !(r_max.is_finite() && r_max >= r_min) {
-                    return Err(self.err("grains.r_max", format!("must be ≥ r_min ({r_min}), got {r_max}")));
+                    return Err(self.err(
+                        "grains.r_max",
+                        format!("must be ≥ r_min ({r_min}), got {r_max}"),
+                    ));
                 }
                 if !(*initial_scale > 0.0 && *initial_scale <= 1.0) {
-                    return Err(self.err("grains.initial_scale", format!("must lie in (0, 1], got {initial_scale}")));
+                    return Err(self.err(
+                        "grains.initial_scale",
+                        format!("must lie in (0, 1], got {initial_scale}"),
+                    ));
                 }
                 // Solid volume of the grains at placement size against the box volume.
                 let size = &self.file.domain.size;
                 let box_vol: f64 = size.iter().product();
                 let mean_vol = if dim == 2 {
-                    std::f64::consts::PI * (r_max.powi(3) - r_min.powi(3)) / (3.0 * (r_max - r_min).max(1e-300))
+                    std::f64::consts::PI * (r_max.powi(3) - r_min.powi(3))
+                        / (3.0 * (r_max - r_min).max(1e-300))
                 } else {
-                    4.0 / 3.0 * std::f64::consts::PI * (r_max.powi(4) - r_min.powi(4)) / (4.0 * (r_max - r_min).max(1e-300))
+                    4.0 / 3.0 * std::f64::consts::PI * (r_max.powi(4) - r_min.powi(4))
+                        / (4.0 * (r_max - r_min).max(1e-300))
                 };
                 let mean_vol = if r_max == r_min {
-                    if dim == 2 { std::f64::consts::PI * r_min * r_min } else { 4.0 / 3.0 * std::f64::consts::PI * r_min.powi(3) }
+                    if dim == 2 {
+                        std::f64::consts::PI * r_min * r_min
+                    } else {
+                        4.0 / 3.0 * std::f64::consts::PI * r_min.powi(3)
+                    }
                 } else {
                     mean_vol
                 };
@@ -250,7 +350,10 @@ impl Scene {
                 }
                 for (a, &s) in size.iter().enumerate() {
                     if s <= 2.0 * r_max * initial_scale {
-                        return Err(self.err("box.size", format!("axis {a} ({s} m) is narrower than one grain")));
+                        return Err(self.err(
+                            "box.size",
+                            format!("axis {a} ({s} m) is narrower than one grain"),
+                        ));
                     }
                 }
             }
@@ -261,17 +364,29 @@ impl Scene {
                 for (k, g) in list.iter().enumerate() {
                     let key = format!("grains.list[{k}]");
                     if g.pos.len() != dim || g.pos.iter().any(|v| !v.is_finite()) {
-                        return Err(self.err(&format!("{key}.pos"), format!("needs {dim} finite numbers")));
+                        return Err(
+                            self.err(&format!("{key}.pos"), format!("needs {dim} finite numbers"))
+                        );
                     }
                     if !(g.r.is_finite() && g.r > 0.0) {
                         return Err(self.err(&format!("{key}.r"), "must be a positive number"));
                     }
-                    if !(g.vel.is_empty() || g.vel.len() == dim) || g.vel.iter().any(|v| !v.is_finite()) {
-                        return Err(self.err(&format!("{key}.vel"), format!("needs {dim} finite numbers (or leave it out)")));
+                    if !(g.vel.is_empty() || g.vel.len() == dim)
+                        || g.vel.iter().any(|v| !v.is_finite())
+                    {
+                        return Err(self.err(
+                            &format!("{key}.vel"),
+                            format!("needs {dim} finite numbers (or leave it out)"),
+                        ));
                     }
                     let spin_len = if dim == 2 { 1 } else { 3 };
-                    if !(g.spin.is_empty() || g.spin.len() == spin_len) || g.spin.iter().any(|v| !v.is_finite()) {
-                        return Err(self.err(&format!("{key}.spin"), format!("needs {spin_len} finite number(s) (or leave it out)")));
+                    if !(g.spin.is_empty() || g.spin.len() == spin_len)
+                        || g.spin.iter().any(|v| !v.is_finite())
+                    {
+                        return Err(self.err(
+                            &format!("{key}.spin"),
+                            format!("needs {spin_len} finite number(s) (or leave it out)"),
+                        ));
                     }
                 }
             }
@@ -308,7 +423,11 @@ pub fn wall_indices(name: &str, dim: usize) -> Option<Vec<usize>> {
 }
 
 fn wall_names(dim: usize) -> &'static str {
-    if dim == 2 { "left, right, bottom, top, x, y or all" } else { "left, right, front, back, bottom, top, x, y, z or all" }
+    if dim == 2 {
+        "left, right, bottom, top, x, y or all"
+    } else {
+        "left, right, front, back, bottom, top, x, y, z or all"
+    }
 }
 
 /// Apply one `key=value` override to a TOML tree. The value is read as TOML (numbers,
@@ -322,20 +441,27 @@ pub fn apply_set(root: &mut toml::Value, set: &str) -> Result<(), String> {
         return Err("the key is empty".into());
     }
     let value = match toml::from_str::<toml::Table>(&format!("v = {}", raw.trim())) {
-        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.trim().to_owned())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or(toml::Value::String(raw.trim().to_owned())),
         Err(_) => toml::Value::String(raw.trim().to_owned()),
     };
     let parts: Vec<&str> = key.split('.').collect();
     let mut node = root;
     for (n, part) in parts.iter().enumerate() {
         let table = node.as_table_mut().ok_or_else(|| {
-            format!("`{}` is not a table, so it has no key `{part}`", parts[..n].join("."))
+            format!(
+                "`{}` is not a table, so it has no key `{part}`",
+                parts[..n].join(".")
+            )
         })?;
         if n + 1 == parts.len() {
             table.insert((*part).to_owned(), value);
             return Ok(());
         }
-        node = table.entry((*part).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        node = table
+            .entry((*part).to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
     }
     Ok(())
 }
@@ -359,7 +485,10 @@ pub fn find_scene(arg: &str) -> PathBuf {
         return p;
     }
     let name = arg.trim_end_matches(".toml");
-    for base in [PathBuf::from("assets/scenes"), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/scenes")] {
+    for base in [
+        PathBuf::from("assets/scenes"),
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/scenes"),
+    ] {
         let c = base.join(format!("{name}.toml"));
         if c.exists() {
             return c;
@@ -427,6 +556,9 @@ size = [0.02, 0.02]
         let e = load(&format!("{MIN}\nbogus = 1\n"), &[]).expect_err("unknown key");
         assert!(e.to_string().contains("bogus"), "{e}");
         let e = load(MIN, &["dissolution.beta=\"two\""]).expect_err("wrong type");
-        assert!(e.to_string().contains("beta") || e.to_string().contains("float"), "{e}");
+        assert!(
+            e.to_string().contains("beta") || e.to_string().contains("float"),
+            "{e}"
+        );
     }
 }

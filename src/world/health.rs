@@ -7,7 +7,9 @@ use crate::math::{Dim, VectorOps};
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum HealthError {
     /// A position, velocity, spin or force is NaN or infinite.
-    #[error("grain {id} has a non-finite {what} at step {step}: the time step is too large for the contacts (stiffer than the step allows?) or a grain vanished")]
+    #[error(
+        "grain {id} has a non-finite {what} at step {step}: the time step is too large for the contacts (stiffer than the step allows?) or a grain vanished"
+    )]
     NonFinite {
         /// Stable grain id.
         id: u32,
@@ -17,7 +19,9 @@ pub enum HealthError {
         step: u64,
     },
     /// A grain left the box through a wall.
-    #[error("grain {id} escaped through the {wall} wall at step {step} (overlap larger than its radius): the contact is too soft for the load, or the time step too large")]
+    #[error(
+        "grain {id} escaped through the {wall} wall at step {step} (overlap larger than its radius): the contact is too soft for the load, or the time step too large"
+    )]
     Escaped {
         /// Stable grain id.
         id: u32,
@@ -27,7 +31,9 @@ pub enum HealthError {
         step: u64,
     },
     /// Kinetic energy grew far beyond what the loads can supply.
-    #[error("kinetic energy {energy:.3e} J exceeds the bound {bound:.3e} J at step {step} (fastest grain {id}): the integration is unstable")]
+    #[error(
+        "kinetic energy {energy:.3e} J exceeds the bound {bound:.3e} J at step {step} (fastest grain {id}): the integration is unstable"
+    )]
     Runaway {
         /// Kinetic energy (J).
         energy: f64,
@@ -52,7 +58,10 @@ impl<D: Dim> World<D> {
                 ("position", g.pos[k].is_finite_all()),
                 ("velocity", g.vel[k].is_finite_all()),
                 ("spin", g.omega[k].is_finite_all()),
-                ("force", g.force[k].is_finite_all() && g.radius[k].is_finite()),
+                (
+                    "force",
+                    g.force[k].is_finite_all() && g.radius[k].is_finite(),
+                ),
             ];
             if let Some((what, _)) = checks.iter().find(|(_, ok)| !ok) {
                 return Err(HealthError::NonFinite { id, what, step });
@@ -60,15 +69,34 @@ impl<D: Dim> World<D> {
             for wall in self.walls.iter().filter(|w| w.present()) {
                 if wall.gap(D::get(g.pos[k], wall.axis), g.radius[k]) < -g.radius[k] {
                     let names = ["x", "y", "z"];
-                    let side = if wall.side == Side::Lower { "lower" } else { "upper" };
-                    return Err(HealthError::Escaped { id, wall: format!("{side} {}", names[wall.axis]), step });
+                    let side = if wall.side == Side::Lower {
+                        "lower"
+                    } else {
+                        "upper"
+                    };
+                    return Err(HealthError::Escaped {
+                        id,
+                        wall: format!("{side} {}", names[wall.axis]),
+                        step,
+                    });
                 }
             }
         }
         let ke = g.kinetic_energy();
         if ke > energy_bound {
-            let id = (0..g.len()).max_by(|&a, &b| g.vel[a].length_squared().total_cmp(&g.vel[b].length_squared())).map_or(0, |k| g.id[k]);
-            return Err(HealthError::Runaway { energy: ke, bound: energy_bound, id, step });
+            let id = (0..g.len())
+                .max_by(|&a, &b| {
+                    g.vel[a]
+                        .length_squared()
+                        .total_cmp(&g.vel[b].length_squared())
+                })
+                .map_or(0, |k| g.id[k]);
+            return Err(HealthError::Runaway {
+                energy: ke,
+                bound: energy_bound,
+                id,
+                step,
+            });
         }
         Ok(())
     }

@@ -174,7 +174,11 @@ impl<D: Dim> World<D> {
                     j,
                     normal: branch / d,
                     branch,
-                    fn_: if overlap > 0.0 { self.pairs.fn_[p].max(0.0) } else { 0.0 },
+                    fn_: if overlap > 0.0 {
+                        self.pairs.fn_[p].max(0.0)
+                    } else {
+                        0.0
+                    },
                     ft: self.pairs.ft[p],
                     overlap,
                 });
@@ -191,7 +195,12 @@ impl<D: Dim> World<D> {
             let wall = &self.walls[w];
             let overlap = -wall.gap(D::get(self.grains.pos[k], wall.axis), self.grains.radius[k]);
             if overlap > 0.0 {
-                out.push(WallContact { grain: k, wall: w, fn_: self.wall_fn[q], overlap });
+                out.push(WallContact {
+                    grain: k,
+                    wall: w,
+                    fn_: self.wall_fn[q],
+                    overlap,
+                });
             }
         }
         out
@@ -222,7 +231,12 @@ impl<D: Dim> World<D> {
 
     /// The largest normal contact force of the last step (grain–grain or grain–wall, N).
     pub fn max_contact_force(&self) -> f64 {
-        let grains = self.pairs.fn_.iter().filter(|f| !f.is_nan()).fold(0.0f64, |a, &f| a.max(f));
+        let grains = self
+            .pairs
+            .fn_
+            .iter()
+            .filter(|f| !f.is_nan())
+            .fold(0.0f64, |a, &f| a.max(f));
         self.wall_fn.iter().fold(grains, |a, &f| a.max(f))
     }
 

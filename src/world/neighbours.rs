@@ -220,7 +220,10 @@ impl<D: Dim> CellGrid<D> {
         let inv_h = 1.0 / h_eff;
         let cells = dims[0] * dims[1] * dims[2];
         let mut start = vec![0u32; cells + 1];
-        let cell_of: Vec<usize> = pos.iter().map(|&p| Self::index(lo, inv_h, dims, p)).collect();
+        let cell_of: Vec<usize> = pos
+            .iter()
+            .map(|&p| Self::index(lo, inv_h, dims, p))
+            .collect();
         for &c in &cell_of {
             start[c + 1] += 1;
         }
@@ -233,7 +236,13 @@ impl<D: Dim> CellGrid<D> {
             items[fill[c] as usize] = g as u32;
             fill[c] += 1;
         }
-        Self { lo, inv_h, dims, start, items }
+        Self {
+            lo,
+            inv_h,
+            dims,
+            start,
+            items,
+        }
     }
 
     #[inline]
@@ -241,7 +250,11 @@ impl<D: Dim> CellGrid<D> {
         let mut c = [0usize; 3];
         for a in 0..D::DIM {
             let x = ((D::get(p, a) - D::get(lo, a)) * inv_h).floor();
-            c[a] = if x.is_finite() && x > 0.0 { (x as usize).min(dims[a] - 1) } else { 0 };
+            c[a] = if x.is_finite() && x > 0.0 {
+                (x as usize).min(dims[a] - 1)
+            } else {
+                0
+            };
         }
         c
     }
@@ -257,7 +270,11 @@ impl<D: Dim> CellGrid<D> {
     fn for_each_near(&self, p: D::Vector, mut f: impl FnMut(usize)) {
         let c = Self::coords(self.lo, self.inv_h, self.dims, p);
         let range = |a: usize| {
-            if a < D::DIM { c[a].saturating_sub(1)..=(c[a] + 1).min(self.dims[a] - 1) } else { 0..=0 }
+            if a < D::DIM {
+                c[a].saturating_sub(1)..=(c[a] + 1).min(self.dims[a] - 1)
+            } else {
+                0..=0
+            }
         };
         for z in range(2) {
             for y in range(1) {
@@ -293,7 +310,9 @@ mod tests {
     }
 
     fn lcg(s: &mut u64) -> f64 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (*s >> 11) as f64 / (1u64 << 53) as f64
     }
 
@@ -303,13 +322,16 @@ mod tests {
         let n = 600;
         // Radii over a 20:1 ratio: the grid's cell follows the largest grain.
         let r: Vec<f64> = (0..n).map(|_| 0.05 + 0.95 * lcg(&mut s).powi(3)).collect();
-        let p2: Vec<DVec2> = (0..n).map(|_| DVec2::new(lcg(&mut s), lcg(&mut s)) * 30.0).collect();
+        let p2: Vec<DVec2> = (0..n)
+            .map(|_| DVec2::new(lcg(&mut s), lcg(&mut s)) * 30.0)
+            .collect();
         let mut l2 = PairList::<D2>::default();
         l2.rebuild(&p2, &r, 0.1);
         let got: Vec<(u32, u32)> = l2.i.iter().zip(&l2.j).map(|(&a, &b)| (a, b)).collect();
         assert_eq!(got, brute::<D2>(&p2, &r, 0.1));
-        let p3: Vec<DVec3> =
-            (0..n).map(|_| DVec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 12.0).collect();
+        let p3: Vec<DVec3> = (0..n)
+            .map(|_| DVec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 12.0)
+            .collect();
         let mut l3 = PairList::<D3>::default();
         l3.rebuild(&p3, &r, 0.1);
         let got: Vec<(u32, u32)> = l3.i.iter().zip(&l3.j).map(|(&a, &b)| (a, b)).collect();
@@ -318,7 +340,11 @@ mod tests {
 
     #[test]
     fn history_survives_a_rebuild_and_adjacency_is_in_pair_order() {
-        let pos = vec![DVec2::new(0.0, 0.0), DVec2::new(1.9, 0.0), DVec2::new(3.8, 0.0)];
+        let pos = vec![
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.9, 0.0),
+            DVec2::new(3.8, 0.0),
+        ];
         let r = vec![1.0; 3];
         let mut l = PairList::<D2>::default();
         l.rebuild(&pos, &r, 0.2);

@@ -16,7 +16,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::neighbours::BLOCK;
-use super::{PairList, Side, World, WallMode};
+use super::{PairList, Side, WallMode, World};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{LawConsts, PairInput, pair_force, pair_force_law};
 
@@ -77,7 +77,11 @@ impl<D: Dim> World<D> {
 
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
     fn kick_drift(&mut self) -> f64 {
-        if self.material.damping.local > 0.0 { self.kick_drift_impl::<true>() } else { self.kick_drift_impl::<false>() }
+        if self.material.damping.local > 0.0 {
+            self.kick_drift_impl::<true>()
+        } else {
+            self.kick_drift_impl::<false>()
+        }
     }
 
     fn kick_drift_impl<const DAMP: bool>(&mut self) -> f64 {
@@ -86,10 +90,15 @@ impl<D: Dim> World<D> {
         let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
         let g = &mut self.grains;
         let moved = if g.len() == self.build_pos.len() {
-            let (force, torque, im, ii, radius) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia, &g.radius);
+            let (force, torque, im, ii, radius) =
+                (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia, &g.radius);
             let (bp, br) = (&self.build_pos, &self.build_radius);
             // Returns (squared displacement, growth) since the build.
-            let one = |k: usize, x: &mut D::Vector, v: &mut D::Vector, w: &mut D::Angular| -> (f64, f64) {
+            let one = |k: usize,
+                       x: &mut D::Vector,
+                       v: &mut D::Vector,
+                       w: &mut D::Angular|
+             -> (f64, f64) {
                 let (f, t) = (force[k], torque[k]);
                 if DAMP {
                     *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
@@ -153,7 +162,8 @@ impl<D: Dim> World<D> {
         let mut ww = Vec::new();
         for k in 0..g.len() {
             for (w, wall) in self.walls.iter().enumerate() {
-                if wall.present() && wall.gap(D::get(g.pos[k], wall.axis), g.radius[k]) < self.skin {
+                if wall.present() && wall.gap(D::get(g.pos[k], wall.axis), g.radius[k]) < self.skin
+                {
                     wi.push(k as u32);
                     ww.push(w as u32);
                 }
@@ -175,7 +185,11 @@ impl<D: Dim> World<D> {
     /// the cross-block pairs (see `neighbours.rs`); the same additions in the same order on any
     /// number of threads.
     fn pair_forces(&mut self, c: &LawConsts) {
-        if c.hertz { self.pair_forces_blocked::<true>(c) } else { self.pair_forces_blocked::<false>(c) }
+        if c.hertz {
+            self.pair_forces_blocked::<true>(c)
+        } else {
+            self.pair_forces_blocked::<false>(c)
+        }
     }
 
     /// The contact of pair `(i, j)`, or `None` when the two grains do not touch.
@@ -195,7 +209,12 @@ impl<D: Dim> World<D> {
         debug_assert!(i < v.pos.len() && j < v.pos.len());
         // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
         let (xi, xj, ri, rj) = unsafe {
-            (*v.pos.get_unchecked(i), *v.pos.get_unchecked(j), *v.radius.get_unchecked(i), *v.radius.get_unchecked(j))
+            (
+                *v.pos.get_unchecked(i),
+                *v.pos.get_unchecked(j),
+                *v.radius.get_unchecked(i),
+                *v.radius.get_unchecked(j),
+            )
         };
         let dx = xj - xi;
         let d2 = dx.length_squared();
@@ -207,7 +226,12 @@ impl<D: Dim> World<D> {
         let n = dx * (1.0 / d);
         // SAFETY: as above.
         let (vi, vj, wi, wj) = unsafe {
-            (*v.vel.get_unchecked(i), *v.vel.get_unchecked(j), *v.omega.get_unchecked(i), *v.omega.get_unchecked(j))
+            (
+                *v.vel.get_unchecked(i),
+                *v.vel.get_unchecked(j),
+                *v.omega.get_unchecked(i),
+                *v.omega.get_unchecked(j),
+            )
         };
         let vrel = (vj + D::ang_cross(wj, n * (-rj))) - (vi + D::ang_cross(wi, n * ri));
         let mstar = if c.needs_mass {
@@ -238,22 +262,42 @@ impl<D: Dim> World<D> {
         let ok_idx = pl.i.iter().chain(&pl.j).all(|&k| (k as usize) < n);
         let ok_blocks = pl.block_start.len() == n.div_ceil(BLOCK) + 1
             && (0..pl.block_start.len() - 1).all(|b| {
-                (pl.block_start[b] as usize..pl.block_start[b + 1] as usize).all(|p| pl.i[p] as usize / BLOCK == b)
+                (pl.block_start[b] as usize..pl.block_start[b + 1] as usize)
+                    .all(|p| pl.i[p] as usize / BLOCK == b)
             });
-        assert!(ok_idx && ok_blocks, "neighbour list inconsistent with the grains (a bug: please report it)");
+        assert!(
+            ok_idx && ok_blocks,
+            "neighbour list inconsistent with the grains (a bug: please report it)"
+        );
     }
 
     fn pair_forces_blocked<const HERTZ: bool>(&mut self, c: &LawConsts) {
         let threads = self.use_threads();
         let g = &mut self.grains;
         let n = g.len();
-        let view = KernelView { pos: &g.pos, vel: &g.vel, omega: &g.omega, radius: &g.radius, mass: &g.mass };
-        let PairList { i: pi, j: pj, ft, fn_, force: pforce, cross: pcross, block_start, cross_start, cross_pairs } =
-            &mut self.pairs;
+        let view = KernelView {
+            pos: &g.pos,
+            vel: &g.vel,
+            omega: &g.omega,
+            radius: &g.radius,
+            mass: &g.mass,
+        };
+        let PairList {
+            i: pi,
+            j: pj,
+            ft,
+            fn_,
+            force: pforce,
+            cross: pcross,
+            block_start,
+            cross_start,
+            cross_pairs,
+        } = &mut self.pairs;
         let (pi, pj, bs): (&[u32], &[u32], &[u32]) = (pi, pj, block_start);
         let blocks = n.div_ceil(BLOCK);
         let mut tasks = Vec::with_capacity(blocks);
-        let (mut ft_r, mut fn_r, mut pf_r, mut pc_r) = (&mut ft[..], &mut fn_[..], &mut pforce[..], &mut pcross[..]);
+        let (mut ft_r, mut fn_r, mut pf_r, mut pc_r) =
+            (&mut ft[..], &mut fn_[..], &mut pforce[..], &mut pcross[..]);
         let (mut f_r, mut t_r, mut s_r) = (&mut g.force[..], &mut g.torque[..], &mut g.sum_fn[..]);
         for b in 0..blocks {
             let np = (bs[b + 1] - bs[b]) as usize;
@@ -306,7 +350,8 @@ impl<D: Dim> World<D> {
                             if j < end {
                                 let lj = j - base;
                                 *f_b.get_unchecked_mut(lj) -= out.force_i;
-                                *t_b.get_unchecked_mut(lj) += out.cross * *view.radius.get_unchecked(j);
+                                *t_b.get_unchecked_mut(lj) +=
+                                    out.cross * *view.radius.get_unchecked(j);
                                 *s_b.get_unchecked_mut(lj) += fpos;
                             } else {
                                 pf_b[k] = out.force_i;
@@ -329,8 +374,14 @@ impl<D: Dim> World<D> {
             tasks.into_iter().for_each(run);
         }
         // Cross pairs, added to their second grain in pair order.
-        let (cs, cp, pfn, pforce, pcross, radius): (&[u32], &[u32], &[f64], &[D::Vector], &[D::Angular], &[f64]) =
-            (cross_start, cross_pairs, fn_, pforce, pcross, &g.radius);
+        let (cs, cp, pfn, pforce, pcross, radius): (
+            &[u32],
+            &[u32],
+            &[f64],
+            &[D::Vector],
+            &[D::Angular],
+            &[f64],
+        ) = (cross_start, cross_pairs, fn_, pforce, pcross, &g.radius);
         let add = |(k, (f, (t, s))): (usize, (&mut D::Vector, (&mut D::Angular, &mut f64)))| {
             for &p in &cp[cs[k] as usize..cs[k + 1] as usize] {
                 let p = p as usize;
@@ -350,7 +401,11 @@ impl<D: Dim> World<D> {
                 .with_min_len(MIN_LEN)
                 .for_each(add);
         } else {
-            g.force.iter_mut().zip(g.torque.iter_mut().zip(g.sum_fn.iter_mut())).enumerate().for_each(add);
+            g.force
+                .iter_mut()
+                .zip(g.torque.iter_mut().zip(g.sum_fn.iter_mut()))
+                .enumerate()
+                .for_each(add);
         }
     }
 
@@ -403,7 +458,11 @@ impl<D: Dim> World<D> {
     }
 
     fn kick(&mut self) {
-        if self.material.damping.local > 0.0 { self.kick_impl::<true>() } else { self.kick_impl::<false>() }
+        if self.material.damping.local > 0.0 {
+            self.kick_impl::<true>()
+        } else {
+            self.kick_impl::<false>()
+        }
     }
 
     fn kick_impl<const DAMP: bool>(&mut self) {
@@ -430,14 +489,22 @@ impl<D: Dim> World<D> {
                 .with_min_len(MIN_LEN)
                 .for_each(|(k, (v, w))| one(k, v, w));
         } else {
-            g.vel.iter_mut().zip(g.omega.iter_mut()).enumerate().for_each(|(k, (v, w))| one(k, v, w));
+            g.vel
+                .iter_mut()
+                .zip(g.omega.iter_mut())
+                .enumerate()
+                .for_each(|(k, (v, w))| one(k, v, w));
         }
     }
 
     /// Servo walls (REFERENCE §4): v = a A (σ_target − σ) / (k_sum Δt) towards the grains,
     /// capped at [`SERVO_MAX_STEP`] mean radii per step.
     fn servo(&mut self) {
-        if !self.walls.iter().any(|w| matches!(w.mode, WallMode::Servo { .. })) {
+        if !self
+            .walls
+            .iter()
+            .any(|w| matches!(w.mode, WallMode::Servo { .. }))
+        {
             return;
         }
         let (lo, hi) = self.wall_box();
@@ -488,7 +555,11 @@ impl<D: Dim> World<D> {
             } else {
                 c.kt
             };
-            if kt > 0.0 { 0.5 * ft.length_squared() / kt } else { 0.0 }
+            if kt > 0.0 {
+                0.5 * ft.length_squared() / kt
+            } else {
+                0.0
+            }
         };
         let mut e = 0.0;
         for p in 0..self.pairs.len() {
@@ -497,7 +568,8 @@ impl<D: Dim> World<D> {
             let delta = g.radius[i] + g.radius[j] - d;
             if delta > 0.0 {
                 let rstar = g.radius[i] * g.radius[j] / (g.radius[i] + g.radius[j]);
-                e += normal(delta, rstar, false) + tangential(self.pairs.ft[p], delta, rstar, false);
+                e +=
+                    normal(delta, rstar, false) + tangential(self.pairs.ft[p], delta, rstar, false);
             }
         }
         for (q, &(k, w)) in self.wall_pairs.iter().enumerate() {
@@ -514,11 +586,15 @@ impl<D: Dim> World<D> {
     /// Potential energy in gravity relative to height 0 (J).
     pub fn gravity_energy(&self) -> f64 {
         let g = &self.grains;
-        (0..g.len()).map(|k| -g.mass[k] * g.pos[k].dot(self.gravity)).sum()
+        (0..g.len())
+            .map(|k| -g.mass[k] * g.pos[k].dot(self.gravity))
+            .sum()
     }
 
     /// Whether a wall at `side` of `axis` is present.
     pub fn has_wall(&self, axis: usize, side: Side) -> bool {
-        self.walls.iter().any(|w| w.axis == axis && w.side == side && w.present())
+        self.walls
+            .iter()
+            .any(|w| w.axis == axis && w.side == side && w.present())
     }
 }
