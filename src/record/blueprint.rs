@@ -5,8 +5,9 @@
 //! that the static y-flip on `/world` (and `/fabric`) applies; 3D views have origin `/world`.
 
 use rerun::blueprint::{
-    BarChartView, Blueprint, ContainerLike, Grid, Horizontal, Spatial2DView, Spatial3DView, Tabs,
-    TextDocumentView, TextLogView, TimePanel, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, ContainerLike, Grid, Horizontal, SelectionPanel,
+    Spatial2DView, Spatial3DView, Tabs, TextDocumentView, TextLogView, TimePanel, TimeSeriesView,
+    Vertical, components::PanelState,
 };
 
 use super::recorder::SetupData;
@@ -147,6 +148,10 @@ pub(super) fn default_blueprint(setup: &SetupData<'_>, cfg: &RecordConfig) -> Bl
             .into(),
     );
     let shares: Vec<f32> = std::iter::repeat_n(3.0, n_spatial).chain([3.0]).collect();
+    // The selection and blueprint panels start collapsed: the views need the room, and both
+    // open with one click.
     Blueprint::new(Horizontal::new(cols).with_column_shares(shares))
         .with_time_panel(TimePanel::new().with_timeline(paths::STAGE_TIMELINE))
+        .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+        .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
 }
