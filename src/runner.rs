@@ -128,6 +128,13 @@ impl<D: Dim> Session<D> {
             use_cache,
         };
         s.log_setup()?;
+        let mut s = s;
+        // Resumed from a checkpoint, dissolution has just begun: report stage 0 now, before any
+        // step (a fresh run reports it at the phase change).
+        if s.protocol.phase == Phase::Dissolving && s.protocol.stage == 0 {
+            s.flush_events()?;
+            s.report_stage()?;
+        }
         Ok(s)
     }
 

@@ -258,3 +258,73 @@ fn an_unwritable_output_is_a_clear_error() {
     );
     assert_fails_with(&out, "cannot create the output folder");
 }
+
+/// Regression: a run resumed from the checkpoint once reported "stage 0" after a first step
+/// budget of dissolution. Stage 0 and the end state must equal those of the run that wrote it.
+#[test]
+fn a_run_from_the_checkpoint_reports_the_same_stages() {
+    let d = tmp("cache");
+    let scene = d.join("tiny.toml");
+    std::fs::write(&scene, TINY).expect("write");
+    let run = |name: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_psdem"))
+            .args([
+                "run",
+                scene.to_str().expect("utf8"),
+                "--out",
+                d.join(format!("{name}.rrd")).to_str().expect("utf8"),
+                "--quiet",
+                "--no-record",
+            ])
+            .env("PSDEM_CACHE", d.join("cache"))
+            .current_dir(&d)
+            .output()
+            .expect("psdem runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let csv = std::fs::read_to_string(d.join(format!("{name}.metrics.csv"))).expect("metrics");
+        let mut lines = csv.lines();
+        let header: Vec<String> = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(str::to_owned)
+            .collect();
+        let keep = [
+            "stage",
+            "mass_loss",
+            "porosity",
+            "coordination",
+            "k0",
+            "sigma_h_pa",
+        ];
+        let cols: Vec<usize> = keep
+            .iter()
+            .map(|k| header.iter().position(|h| h == k).expect("column"))
+            .collect();
+        lines
+            .map(|l| {
+                cols.iter()
+                    .map(|&c| l.split(',').nth(c).expect("field").to_owned())
+                    .collect::<Vec<_>>()
+            })
+            .collect::<Vec<_>>()
+    };
+    let fresh = run("fresh");
+    let json = std::fs::read_to_string(d.join("fresh.summary.json")).expect("summary");
+    assert!(json.contains("\"from_checkpoint\": false"), "{json}");
+    let resumed = run("resumed");
+    let json = std::fs::read_to_string(d.join("resumed.summary.json")).expect("summary");
+    assert!(
+        json.contains("\"from_checkpoint\": true"),
+        "the second run should use the checkpoint: {json}"
+    );
+    assert_eq!(fresh.first(), resumed.first(), "stage 0 differs");
+    assert_eq!(
+        fresh, resumed,
+        "the resumed run should repeat the fresh one stage for stage"
+    );
+}
