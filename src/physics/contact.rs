@@ -202,14 +202,6 @@ pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>
     }
 }
 
-/// The force of a wall on a grain. `n` points from the grain to the wall, `vrel` is the wall's
-/// velocity minus the grain surface's at the contact; returns the output for the grain (body i).
-#[inline(always)]
-pub fn wall_force<D: Dim>(c: &LawConsts, p: &PairInput<D>) -> PairOutput<D> {
-    debug_assert!(p.wall);
-    pair_force(c, p)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

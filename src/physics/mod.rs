@@ -7,7 +7,7 @@
 pub mod contact;
 mod timestep;
 
-pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law, wall_force};
+pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law};
 pub use timestep::{critical_time_step, rayleigh_time_step};
 
 use serde::{Deserialize, Serialize};

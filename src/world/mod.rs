@@ -206,29 +206,6 @@ impl<D: Dim> World<D> {
         out
     }
 
-    /// The largest overlap of any contact (grain–grain or grain–wall) relative to the smaller
-    /// radius of the pair.
-    pub fn max_overlap_ratio(&self) -> f64 {
-        let g = &self.grains;
-        let mut worst: f64 = 0.0;
-        for p in 0..self.pairs.len() {
-            if self.pairs.fn_.get(p).is_some_and(|f| f.is_nan()) {
-                continue;
-            }
-            let (i, j) = (self.pairs.i[p] as usize, self.pairs.j[p] as usize);
-            let overlap = g.radius[i] + g.radius[j] - (g.pos[j] - g.pos[i]).length();
-            worst = worst.max(overlap / g.radius[i].min(g.radius[j]));
-        }
-        for &(k, w) in &self.wall_pairs {
-            let wall = &self.walls[w as usize];
-            if wall.present() {
-                let r = g.radius[k as usize];
-                worst = worst.max(-wall.gap(D::get(g.pos[k as usize], wall.axis), r) / r);
-            }
-        }
-        worst
-    }
-
     /// The largest normal contact force of the last step (grain–grain or grain–wall, N).
     pub fn max_contact_force(&self) -> f64 {
         let grains = self

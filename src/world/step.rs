@@ -16,7 +16,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::neighbours::BLOCK;
-use super::{PairList, Side, WallMode, World};
+use super::{PairList, WallMode, World};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{LawConsts, PairInput, pair_force, pair_force_law};
 
@@ -581,20 +581,5 @@ impl<D: Dim> World<D> {
             }
         }
         e
-    }
-
-    /// Potential energy in gravity relative to height 0 (J).
-    pub fn gravity_energy(&self) -> f64 {
-        let g = &self.grains;
-        (0..g.len())
-            .map(|k| -g.mass[k] * g.pos[k].dot(self.gravity))
-            .sum()
-    }
-
-    /// Whether a wall at `side` of `axis` is present.
-    pub fn has_wall(&self, axis: usize, side: Side) -> bool {
-        self.walls
-            .iter()
-            .any(|w| w.axis == axis && w.side == side && w.present())
     }
 }
