@@ -37,6 +37,10 @@ pub struct BenchResult {
     pub particle_steps_per_s: f64,
     /// Grain–grain contacts at the end.
     pub contacts: usize,
+    /// Candidate pairs in the neighbour list at the end.
+    pub pairs: usize,
+    /// Of those, pairs whose grains lie in different blocks of the force loop.
+    pub cross_pairs: usize,
     /// Neighbour-list rebuilds during the timed part.
     pub rebuilds: u64,
     /// Kinetic energy at the end (J), to compare states with another code.
@@ -87,6 +91,8 @@ fn bench_dim<D: Dim>(
         seconds,
         particle_steps_per_s: n as f64 * opts.steps as f64 / seconds.max(1e-12),
         contacts: world.balance(1.0).contacts,
+        pairs: world.pairs.len(),
+        cross_pairs: world.pairs.cross_pairs.len(),
         rebuilds: world.rebuilds - rebuilds0,
         kinetic_energy: world.grains.kinetic_energy(),
         dt: world.dt,

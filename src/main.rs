@@ -196,12 +196,14 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             )?;
             let [i, n, c, w] = r.stage_seconds;
             println!(
-                "scene={} grains={} steps={} threads={threads} dt={:.4e} contacts={} rebuilds={} ke={:.3e} seconds={:.3}",
+                "scene={} grains={} steps={} threads={threads} dt={:.4e} contacts={} pairs={} cross_pairs={} rebuilds={} ke={:.3e} seconds={:.3}",
                 scene.name,
                 r.grains,
                 r.steps,
                 r.dt,
                 r.contacts,
+                r.pairs,
+                r.cross_pairs,
                 r.rebuilds,
                 r.kinetic_energy,
                 r.seconds

@@ -136,6 +136,23 @@ pub fn pair_force<D: Dim>(c: &LawConsts, p: &PairInput<D>) -> PairOutput<D> {
 /// `c.needs_mass`.
 #[inline(always)]
 pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>) -> PairOutput<D> {
+    let a = if HERTZ {
+        (p.rstar * p.delta).sqrt()
+    } else {
+        0.0
+    };
+    pair_force_law_a::<D, HERTZ>(c, p, a)
+}
+
+/// [`pair_force_law`] given the Hertz contact radius `a = √(R* δ)` (ignored for the linear
+/// law), so that a caller can compute the geometry of several pairs first and overlap their
+/// square roots.
+#[inline(always)]
+pub fn pair_force_law_a<D: Dim, const HERTZ: bool>(
+    c: &LawConsts,
+    p: &PairInput<D>,
+    a: f64,
+) -> PairOutput<D> {
     let vn = p.vrel.dot(p.n);
     let vt = p.vrel - p.n * vn;
     let (f_el, kt, cn, ct, kn) = if HERTZ {
@@ -144,7 +161,6 @@ pub fn pair_force_law<D: Dim, const HERTZ: bool>(c: &LawConsts, p: &PairInput<D>
         } else {
             (c.e_gg, c.g_gg)
         };
-        let a = (p.rstar * p.delta).sqrt();
         let sn = 2.0 * e * a;
         let st = 8.0 * g * a;
         let (cn, ct) = if c.gamma_n > 0.0 {

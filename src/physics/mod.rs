@@ -7,7 +7,7 @@
 pub mod contact;
 mod timestep;
 
-pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law};
+pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law, pair_force_law_a};
 pub use timestep::{critical_time_step, rayleigh_time_step};
 
 use serde::{Deserialize, Serialize};

@@ -155,20 +155,40 @@ pub fn build_world<D: Dim>(
     Ok(world)
 }
 
-/// Order grains by cell rows (vertical, then depth, then x; cells of one largest diameter), so
-/// that neighbours in space are near in memory: the force loop then reads cached data. The order
-/// is a pure function of the grains, so it is the same on every machine and thread count.
+/// Order grains along a Z-order (Morton) curve over cells of one largest diameter, so that
+/// neighbours in space are near in memory and each block of the force loop is a compact patch
+/// (few pairs cross between blocks). Within a cell, by x. The order is a pure function of the
+/// grains, so it is the same on every machine and thread count.
 fn sort_spatially(inits: &mut [GrainInit], dim: usize) {
     let h = 2.0 * inits.iter().map(|g| g.r_final).fold(0.0, f64::max);
-    if h <= 0.0 || !h.is_finite() {
+    if h <= 0.0 || !h.is_finite() || inits.is_empty() {
         return;
     }
+    let mut lo = [f64::INFINITY; 3];
+    for g in inits.iter() {
+        for (a, l) in lo.iter_mut().enumerate().take(dim) {
+            *l = l.min(g.pos[a]);
+        }
+    }
     let key = |g: &GrainInit| {
-        let c = |a: usize| (g.pos[a] / h).floor() as i64;
-        let v = dim - 1;
-        (c(v), if dim == 3 { c(1) } else { 0 }, g.pos[0].to_bits())
+        let mut code = 0u64;
+        for a in 0..dim {
+            // Up to 21 bits per axis (2M cells) is far beyond any scene.
+            let c = ((g.pos[a] - lo[a]) / h).floor().clamp(0.0, 2_097_151.0) as u64;
+            code |= spread_bits(c, dim) << a;
+        }
+        (code, g.pos[0].to_bits())
     };
     inits.sort_by_key(key);
+}
+
+/// Spread the low 21 bits of `x` so that bit k moves to bit k·dim (Morton interleaving).
+fn spread_bits(x: u64, dim: usize) -> u64 {
+    let mut out = 0u64;
+    for k in 0..21 {
+        out |= ((x >> k) & 1) << (k * dim);
+    }
+    out
 }
 
 /// A spin from `[wz, _, _]` in 2D or `[wx, wy, wz]` in 3D.

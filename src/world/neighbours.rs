@@ -5,8 +5,8 @@
 //! skin since the build; radii that shrink never invalidate it. Each pair carries its
 //! tangential spring, copied across rebuilds by a merge of the two sorted lists.
 //!
-//! For the force loop the grains are cut into blocks of [`BLOCK`] slots (a constant, so the result
-//! cannot depend on the number of threads). A block owns the pairs whose first grain it holds
+//! For the force loop the grains are cut into blocks of [`block_size`] slots (a function of the
+//! grain count only, so the result cannot depend on the number of threads). A block owns the pairs whose first grain it holds
 //! (they are contiguous, the list being sorted by `i`); it adds their forces to its own grains in
 //! pair order. A pair whose second grain lies in a later block is a *cross* pair: its force is
 //! stored and added to that grain afterwards, in pair order (`cross`). So one and many threads
@@ -16,8 +16,19 @@ use rayon::prelude::*;
 
 use crate::math::{Dim, VectorOps};
 
-/// Grain slots per block of the force loop (see the module documentation).
-pub const BLOCK: usize = 1024;
+/// Target grain slots per block of the force loop (see the module documentation).
+pub const BLOCK_TARGET: usize = 1024;
+
+/// Grains per block for `n` grains: about [`BLOCK_TARGET`], with the number of blocks a multiple
+/// of 4 so that 2 or 4 threads get equal shares. A function of `n` only, never of the thread
+/// count, so the result is the same on any number of threads.
+pub fn block_size(n: usize) -> usize {
+    if n <= BLOCK_TARGET {
+        return BLOCK_TARGET;
+    }
+    let blocks = n.div_ceil(BLOCK_TARGET).next_multiple_of(4);
+    n.div_ceil(blocks)
+}
 
 /// Candidate grain pairs and their per-pair state (structure of arrays).
 #[derive(Clone, Debug, Default)]
@@ -34,7 +45,9 @@ pub struct PairList<D: Dim> {
     pub force: Vec<D::Vector>,
     /// n × tangential force (filled by the parallel path).
     pub cross: Vec<D::Angular>,
-    /// First pair of each block of [`BLOCK`] grains, plus the total (length blocks + 1).
+    /// Grains per block ([`block_size`] of the grain count at the last build).
+    pub block: usize,
+    /// First pair of each block of `block` grains, plus the total (length blocks + 1).
     pub block_start: Vec<u32>,
     /// CSR offsets into `cross`, one per grain plus one.
     pub cross_start: Vec<u32>,
@@ -117,11 +130,13 @@ impl<D: Dim> PairList<D> {
     }
 
     fn build_blocks(&mut self, n: usize) {
-        let blocks = n.div_ceil(BLOCK);
+        let bsz = block_size(n);
+        self.block = bsz;
+        let blocks = n.div_ceil(bsz);
         let mut start = Vec::with_capacity(blocks + 1);
         let mut p = 0;
         for b in 0..blocks {
-            while p < self.len() && (self.i[p] as usize) < b * BLOCK {
+            while p < self.len() && (self.i[p] as usize) < b * bsz {
                 p += 1;
             }
             start.push(p as u32);
@@ -130,7 +145,7 @@ impl<D: Dim> PairList<D> {
         let mut count = vec![0u32; n + 1];
         for p in 0..self.len() {
             let (a, b) = (self.i[p] as usize, self.j[p] as usize);
-            if a / BLOCK != b / BLOCK {
+            if a / bsz != b / bsz {
                 count[b + 1] += 1;
             }
         }
@@ -141,7 +156,7 @@ impl<D: Dim> PairList<D> {
         let mut cross = vec![0u32; count[n] as usize];
         for p in 0..self.len() {
             let (a, b) = (self.i[p] as usize, self.j[p] as usize);
-            if a / BLOCK != b / BLOCK {
+            if a / bsz != b / bsz {
                 cross[fill[b] as usize] = p as u32;
                 fill[b] += 1;
             }
@@ -154,7 +169,7 @@ impl<D: Dim> PairList<D> {
     /// Whether pair `p` crosses into a later block.
     #[inline]
     pub fn is_cross(&self, p: usize) -> bool {
-        self.i[p] as usize / BLOCK != self.j[p] as usize / BLOCK
+        self.i[p] as usize / self.block != self.j[p] as usize / self.block
     }
 }
 
@@ -336,6 +351,19 @@ mod tests {
         l3.rebuild(&p3, &r, 0.1);
         let got: Vec<(u32, u32)> = l3.i.iter().zip(&l3.j).map(|(&a, &b)| (a, b)).collect();
         assert_eq!(got, brute::<D3>(&p3, &r, 0.1));
+    }
+
+    #[test]
+    fn blocks_cover_the_grains_in_a_multiple_of_four() {
+        for n in [1, 1000, 1024, 1025, 2500, 9167, 10567, 100_000] {
+            let b = block_size(n);
+            let blocks = n.div_ceil(b);
+            assert!(b * blocks >= n && b * (blocks - 1) < n, "n = {n}");
+            if n > BLOCK_TARGET {
+                assert_eq!(blocks % 4, 0, "n = {n}");
+                assert!(b <= BLOCK_TARGET, "n = {n}");
+            }
+        }
     }
 
     #[test]

@@ -3,22 +3,27 @@
 //! 1. **kick + drift**: v += ½Δt (F + F_damp)/m, x += Δt v (rotations likewise); moving and
 //!    servo walls advance; the largest displacement since the last neighbour build is tracked;
 //! 2. **neighbours**: rebuild the Verlet list when a grain may have crossed half the skin;
-//! 3. **forces**: grain–grain contacts, grain–wall contacts, gravity (ΣF_N per grain and the
-//!    force and stiffness on each wall are gathered here);
-//! 4. **kick**: v += ½Δt (F + F_damp)/m;
+//! 3. **forces**, block by block: each grain's weight, the block's grain–grain contacts (in
+//!    batches of 8 pairs: first their geometry, so that the square roots of several pairs
+//!    overlap, then their forces), then its grain–wall contacts (ΣF_N per grain and each
+//!    wall's force and stiffness are gathered here);
+//! 4. **gather + kick**, grain by grain: the pairs that cross blocks, then
+//!    v += ½Δt (F + F_damp)/m;
 //! 5. **servo**: servo walls set their next velocity from the stress they measured.
+//!
+//! With several threads, the grains are cut into one share of whole blocks per thread and each
+//! stage runs the shares in parallel; which thread computes a block never changes its numbers,
+//! so any thread count gives the same bits.
 //!
 //! Local (Cundall) damping enters only the kicks; `grains.force` keeps the undamped net force,
 //! so the unbalanced-force ratio measures true equilibrium.
 
+use std::sync::Mutex;
 use std::time::Instant;
 
-use rayon::prelude::*;
-
-use super::neighbours::BLOCK;
 use super::{PairList, WallMode, World};
 use crate::math::{Dim, VectorOps};
-use crate::physics::{LawConsts, PairInput, pair_force, pair_force_law};
+use crate::physics::{LawConsts, PairInput, pair_force_law, pair_force_law_a};
 
 /// The grain arrays the contact kernel reads (borrowed apart from the force arrays it writes).
 struct KernelView<'a, D: Dim> {
@@ -27,6 +32,29 @@ struct KernelView<'a, D: Dim> {
     omega: &'a [D::Angular],
     radius: &'a [f64],
     mass: &'a [f64],
+}
+
+/// One block's share of the force loop: its pairs' and wall pairs' state and its grains' sums.
+struct BlockTask<'a, D: Dim> {
+    b: usize,
+    ft: &'a mut [D::Vector],
+    fn_: &'a mut [f64],
+    pf: &'a mut [D::Vector],
+    pc: &'a mut [D::Angular],
+    wq0: usize,
+    wft: &'a mut [D::Vector],
+    wfn: &'a mut [f64],
+    f: &'a mut [D::Vector],
+    t: &'a mut [D::Angular],
+    s: &'a mut [f64],
+}
+
+/// One block's contribution to a wall's force (N), stiffness (N/m) and contact count.
+#[derive(Clone, Copy, Debug, Default)]
+struct WallSum {
+    force: f64,
+    stiffness: f64,
+    contacts: usize,
 }
 
 /// Grains per rayon task in the element-wise loops.
@@ -49,17 +77,16 @@ impl<D: Dim> World<D> {
         let c = LawConsts::new(&self.material, self.dt);
         self.pair_forces(&c);
         let t3 = Instant::now();
-        self.wall_and_body_forces(&c);
+        self.gather_and_kick();
         let t4 = Instant::now();
-        self.kick();
         self.servo();
         self.time += self.dt;
         self.steps += 1;
         let t5 = Instant::now();
-        self.times.integrate += (t1 - t0).as_secs_f64() + (t5 - t4).as_secs_f64() * 0.5;
+        self.times.integrate += (t1 - t0).as_secs_f64() + (t4 - t3).as_secs_f64();
         self.times.neighbours += (t2 - t1).as_secs_f64();
         self.times.contacts += (t3 - t2).as_secs_f64();
-        self.times.walls += (t4 - t3).as_secs_f64() + (t5 - t4).as_secs_f64() * 0.5;
+        self.times.walls += (t5 - t4).as_secs_f64();
     }
 
     /// Compute forces for the current state without moving anything (after building a world,
@@ -68,11 +95,20 @@ impl<D: Dim> World<D> {
         self.update_neighbours(f64::INFINITY);
         let c = LawConsts::new(&self.material, self.dt);
         self.pair_forces(&c);
-        self.wall_and_body_forces(&c);
+        self.gather::<false, false>();
     }
 
     fn use_threads(&self) -> bool {
         self.parallel && rayon::current_num_threads() > 1
+    }
+
+    /// Threads that share a step's work: the pool's, or one for small worlds.
+    fn team(&self) -> usize {
+        if self.use_threads() && self.grains.len() >= 2 * MIN_LEN {
+            rayon::current_num_threads()
+        } else {
+            1
+        }
     }
 
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
@@ -87,7 +123,7 @@ impl<D: Dim> World<D> {
     fn kick_drift_impl<const DAMP: bool>(&mut self) -> f64 {
         let (h, dt) = (0.5 * self.dt, self.dt);
         let c = self.material.damping.local;
-        let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
+        let team = self.team();
         let g = &mut self.grains;
         let moved = if g.len() == self.build_pos.len() {
             let (force, torque, im, ii, radius) =
@@ -111,24 +147,27 @@ impl<D: Dim> World<D> {
                 ((*x - bp[k]).length_squared(), radius[k] - br[k])
             };
             let max2 = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1.max(b.1));
-            let (d2, grow) = if parallel {
-                g.pos
-                    .par_iter_mut()
-                    .zip(g.vel.par_iter_mut())
-                    .zip(g.omega.par_iter_mut())
-                    .enumerate()
-                    .with_min_len(MIN_LEN)
-                    .map(|(k, ((x, v), w))| one(k, x, v, w))
-                    .reduce(|| (0.0, 0.0), max2)
-            } else {
-                g.pos
-                    .iter_mut()
-                    .zip(g.vel.iter_mut())
-                    .zip(g.omega.iter_mut())
-                    .enumerate()
-                    .map(|(k, ((x, v), w))| one(k, x, v, w))
-                    .fold((0.0, 0.0), max2)
-            };
+            let bounds = shares(team, g.len(), self.pairs.block);
+            let parts: Vec<_> = split_mut(&mut g.pos, &bounds)
+                .into_iter()
+                .zip(split_mut(&mut g.vel, &bounds))
+                .zip(split_mut(&mut g.omega, &bounds))
+                .zip(bounds.iter().copied())
+                .map(|(((x, v), w), off)| Mutex::new(Some((off, x, v, w))))
+                .collect();
+            let (d2, grow) = on_each_thread(team, |t| {
+                let Some((off, x, v, w)) = take_share(&parts, t) else {
+                    return (0.0, 0.0);
+                };
+                let mut acc = (0.0, 0.0);
+                for (q, ((x, v), w)) in x.iter_mut().zip(v.iter_mut()).zip(w.iter_mut()).enumerate()
+                {
+                    acc = max2(acc, one(off + q, x, v, w));
+                }
+                acc
+            })
+            .into_iter()
+            .fold((0.0, 0.0), max2);
             // max_k(|dx_k| + growth_k) ≤ max|dx| + max growth: a safe bound.
             d2.sqrt() + grow.max(0.0)
         } else {
@@ -192,20 +231,20 @@ impl<D: Dim> World<D> {
         }
     }
 
-    /// The contact of pair `(i, j)`, or `None` when the two grains do not touch.
+    /// The geometry of pair `(i, j)`: unit normal, overlap (negative when apart) and the Hertz
+    /// contact radius √(R* δ) (NaN when apart; 0 for the linear law). Straight-line code, so
+    /// that the square roots of several pairs overlap in the pipeline.
     ///
     /// # Safety
     /// `i` and `j` must be below the length of every array of `v`. The neighbour list only holds
     /// such pairs: it is built from `0..len` and remapped on removals, and
     /// [`Self::check_pair_indices`] asserts it after every build.
     #[inline(always)]
-    unsafe fn pair_contact<const HERTZ: bool>(
-        c: &LawConsts,
+    unsafe fn pair_geometry<const HERTZ: bool>(
         v: &KernelView<'_, D>,
         i: usize,
         j: usize,
-        ft_old: D::Vector,
-    ) -> Option<crate::physics::PairOutput<D>> {
+    ) -> (D::Vector, f64, f64) {
         debug_assert!(i < v.pos.len() && j < v.pos.len());
         // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
         let (xi, xj, ri, rj) = unsafe {
@@ -217,16 +256,40 @@ impl<D: Dim> World<D> {
             )
         };
         let dx = xj - xi;
-        let d2 = dx.length_squared();
+        let d = dx.length_squared().sqrt();
         let rs = ri + rj;
-        if d2 >= rs * rs || d2 == 0.0 {
-            return None;
-        }
-        let d = d2.sqrt();
-        let n = dx * (1.0 / d);
-        // SAFETY: as above.
-        let (vi, vj, wi, wj) = unsafe {
+        // Coincident centres have no normal: treated as apart (NaN fails `delta > 0`).
+        let delta = if d > 0.0 { rs - d } else { f64::NAN };
+        let a = if HERTZ {
+            (ri * rj / rs * delta).sqrt()
+        } else {
+            0.0
+        };
+        (dx * (1.0 / d), delta, a)
+    }
+
+    /// The force of a touching pair `(i, j)` from its geometry (see [`Self::pair_geometry`]).
+    ///
+    /// # Safety
+    /// As [`Self::pair_geometry`].
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn pair_contact<const HERTZ: bool>(
+        c: &LawConsts,
+        v: &KernelView<'_, D>,
+        i: usize,
+        j: usize,
+        n: D::Vector,
+        delta: f64,
+        a: f64,
+        ft_old: D::Vector,
+    ) -> crate::physics::PairOutput<D> {
+        debug_assert!(i < v.pos.len() && j < v.pos.len());
+        // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
+        let (ri, rj, vi, vj, wi, wj) = unsafe {
             (
+                *v.radius.get_unchecked(i),
+                *v.radius.get_unchecked(j),
                 *v.vel.get_unchecked(i),
                 *v.vel.get_unchecked(j),
                 *v.omega.get_unchecked(i),
@@ -243,15 +306,15 @@ impl<D: Dim> World<D> {
         };
         let input = PairInput::<D> {
             n,
-            delta: rs - d,
+            delta,
             vrel,
-            rstar: if HERTZ { ri * rj / rs } else { 0.0 },
+            rstar: if HERTZ { ri * rj / (ri + rj) } else { 0.0 },
             mstar,
             ft_old,
             mu: c.mu,
             wall: false,
         };
-        Some(pair_force_law::<D, HERTZ>(c, &input))
+        pair_force_law_a::<D, HERTZ>(c, &input, a)
     }
 
     /// The invariant the unchecked accesses rest on: every pair index is a valid grain slot and
@@ -260,10 +323,11 @@ impl<D: Dim> World<D> {
         let n = self.grains.len();
         let pl = &self.pairs;
         let ok_idx = pl.i.iter().chain(&pl.j).all(|&k| (k as usize) < n);
-        let ok_blocks = pl.block_start.len() == n.div_ceil(BLOCK) + 1
+        let bsz = pl.block.max(1);
+        let ok_blocks = pl.block_start.len() == n.div_ceil(bsz) + 1
             && (0..pl.block_start.len() - 1).all(|b| {
                 (pl.block_start[b] as usize..pl.block_start[b + 1] as usize)
-                    .all(|p| pl.i[p] as usize / BLOCK == b)
+                    .all(|p| pl.i[p] as usize / bsz == b)
             });
         assert!(
             ok_idx && ok_blocks,
@@ -272,7 +336,9 @@ impl<D: Dim> World<D> {
     }
 
     fn pair_forces_blocked<const HERTZ: bool>(&mut self, c: &LawConsts) {
-        let threads = self.use_threads();
+        let team = self.team();
+        let grav = self.gravity;
+        let bsz = self.pairs.block.max(1);
         let g = &mut self.grains;
         let n = g.len();
         let view = KernelView {
@@ -290,18 +356,28 @@ impl<D: Dim> World<D> {
             force: pforce,
             cross: pcross,
             block_start,
-            cross_start,
-            cross_pairs,
+            block: _,
+            ..
         } = &mut self.pairs;
         let (pi, pj, bs): (&[u32], &[u32], &[u32]) = (pi, pj, block_start);
-        let blocks = n.div_ceil(BLOCK);
+        let walls = &self.walls;
+        let wall_pairs = &self.wall_pairs;
+        let blocks = n.div_ceil(bsz);
         let mut tasks = Vec::with_capacity(blocks);
         let (mut ft_r, mut fn_r, mut pf_r, mut pc_r) =
             (&mut ft[..], &mut fn_[..], &mut pforce[..], &mut pcross[..]);
+        let (mut wft_r, mut wfn_r) = (&mut self.wall_ft[..], &mut self.wall_fn[..]);
         let (mut f_r, mut t_r, mut s_r) = (&mut g.force[..], &mut g.torque[..], &mut g.sum_fn[..]);
+        // Wall pairs are sorted by grain: each block owns a contiguous run of them.
+        let mut wq = 0;
         for b in 0..blocks {
             let np = (bs[b + 1] - bs[b]) as usize;
-            let ng = BLOCK.min(n - b * BLOCK);
+            let ng = bsz.min(n - b * bsz);
+            let wq0 = wq;
+            while wq < wall_pairs.len() && (wall_pairs[wq].0 as usize) < b * bsz + ng {
+                wq += 1;
+            }
+            let nw = wq - wq0;
             let (a, r) = std::mem::take(&mut ft_r).split_at_mut(np);
             ft_r = r;
             let (bn, r) = std::mem::take(&mut fn_r).split_at_mut(np);
@@ -310,79 +386,204 @@ impl<D: Dim> World<D> {
             pf_r = r;
             let (pc, r) = std::mem::take(&mut pc_r).split_at_mut(np);
             pc_r = r;
+            let (wf, r) = std::mem::take(&mut wft_r).split_at_mut(nw);
+            wft_r = r;
+            let (wn, r) = std::mem::take(&mut wfn_r).split_at_mut(nw);
+            wfn_r = r;
             let (f, r) = std::mem::take(&mut f_r).split_at_mut(ng);
             f_r = r;
             let (t, r) = std::mem::take(&mut t_r).split_at_mut(ng);
             t_r = r;
             let (sf, r) = std::mem::take(&mut s_r).split_at_mut(ng);
             s_r = r;
-            tasks.push((b, a, bn, pf, pc, f, t, sf));
+            tasks.push(BlockTask {
+                b,
+                ft: a,
+                fn_: bn,
+                pf,
+                pc,
+                wq0,
+                wft: wf,
+                wfn: wn,
+                f,
+                t,
+                s: sf,
+            });
         }
-        let run = |(b, ft_b, fn_b, pf_b, pc_b, f_b, t_b, s_b): (
-            usize,
-            &mut [D::Vector],
-            &mut [f64],
-            &mut [D::Vector],
-            &mut [D::Angular],
-            &mut [D::Vector],
-            &mut [D::Angular],
-            &mut [f64],
-        )| {
-            f_b.fill(D::Vector::ZERO);
+        let run = |task: BlockTask<'_, D>| -> Vec<WallSum> {
+            let BlockTask {
+                b,
+                ft: ft_b,
+                fn_: fn_b,
+                pf: pf_b,
+                pc: pc_b,
+                wq0,
+                wft: wft_b,
+                wfn: wfn_b,
+                f: f_b,
+                t: t_b,
+                s: s_b,
+            } = task;
+            let base = b * bsz;
+            let end = base + f_b.len();
+            // Each grain's force starts from its weight.
+            for (q, f) in f_b.iter_mut().enumerate() {
+                *f = grav * view.mass[base + q];
+            }
             t_b.fill(D::Angular::ZERO);
             s_b.fill(0.0);
-            let base = b * BLOCK;
-            let end = base + f_b.len();
             let p0 = bs[b] as usize;
-            for k in 0..ft_b.len() {
-                let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
-                // SAFETY: pair indices are valid slots (check_pair_indices after every build).
-                match unsafe { Self::pair_contact::<HERTZ>(c, &view, i, j, ft_b[k]) } {
-                    Some(out) => {
-                        let fpos = out.fn_.max(0.0);
-                        // SAFETY: i lies in this block (block_start), so i − base < f_b.len();
-                        // j − base is used only when j < end. radius has every grain.
-                        unsafe {
-                            let li = i - base;
-                            *f_b.get_unchecked_mut(li) += out.force_i;
-                            *t_b.get_unchecked_mut(li) += out.cross * *view.radius.get_unchecked(i);
-                            *s_b.get_unchecked_mut(li) += fpos;
-                            if j < end {
-                                let lj = j - base;
-                                *f_b.get_unchecked_mut(lj) -= out.force_i;
-                                *t_b.get_unchecked_mut(lj) +=
-                                    out.cross * *view.radius.get_unchecked(j);
-                                *s_b.get_unchecked_mut(lj) += fpos;
-                            } else {
-                                pf_b[k] = out.force_i;
-                                pc_b[k] = out.cross;
-                            }
-                        }
-                        ft_b[k] = out.ft_spring;
-                        fn_b[k] = out.fn_;
-                    }
-                    None => {
+            // Pairs go in batches: first the geometry of the whole batch (independent
+            // straight-line work, whose square roots overlap), then the forces of those that
+            // touch, in pair order.
+            const BATCH: usize = 8;
+            let np = ft_b.len();
+            let mut k0 = 0;
+            while k0 < np {
+                let m = BATCH.min(np - k0);
+                let mut geo = [(D::Vector::ZERO, 0.0f64, 0.0f64); BATCH];
+                for (q, g) in geo.iter_mut().enumerate().take(m) {
+                    let p = p0 + k0 + q;
+                    // SAFETY: pair indices are valid slots (check_pair_indices after every
+                    // build); p < pi.len() as k0 + q < np.
+                    *g = unsafe {
+                        let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
+                        Self::pair_geometry::<HERTZ>(&view, i, j)
+                    };
+                }
+                for (q, &(n, delta, a)) in geo.iter().enumerate().take(m) {
+                    let k = k0 + q;
+                    let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
+                    // `delta > 0` is false for NaN (coincident centres): not a contact.
+                    if !(delta > 0.0) {
                         ft_b[k] = D::Vector::ZERO;
                         fn_b[k] = f64::NAN;
+                        continue;
                     }
+                    // SAFETY: as above.
+                    let out = unsafe {
+                        Self::pair_contact::<HERTZ>(c, &view, i, j, n, delta, a, ft_b[k])
+                    };
+                    let fpos = out.fn_.max(0.0);
+                    // SAFETY: i lies in this block (block_start), so i − base < f_b.len();
+                    // j − base is used only when j < end. radius has every grain.
+                    unsafe {
+                        let li = i - base;
+                        *f_b.get_unchecked_mut(li) += out.force_i;
+                        *t_b.get_unchecked_mut(li) += out.cross * *view.radius.get_unchecked(i);
+                        *s_b.get_unchecked_mut(li) += fpos;
+                        if j < end {
+                            let lj = j - base;
+                            *f_b.get_unchecked_mut(lj) -= out.force_i;
+                            *t_b.get_unchecked_mut(lj) += out.cross * *view.radius.get_unchecked(j);
+                            *s_b.get_unchecked_mut(lj) += fpos;
+                        } else {
+                            pf_b[k] = out.force_i;
+                            pc_b[k] = out.cross;
+                        }
+                    }
+                    ft_b[k] = out.ft_spring;
+                    fn_b[k] = out.fn_;
                 }
+                k0 += m;
             }
+            // The block's grain–wall contacts; each wall's force, stiffness and contact count
+            // are summed per block and the blocks combined in order afterwards.
+            let mut sums = vec![WallSum::default(); walls.len()];
+            for q in 0..wft_b.len() {
+                let (k, w) = wall_pairs[wq0 + q];
+                let (k, w) = (k as usize, w as usize);
+                let wall = &walls[w];
+                let r = view.radius[k];
+                let gap = wall.gap(D::get(view.pos[k], wall.axis), r);
+                if gap >= 0.0 || !wall.present() {
+                    wft_b[q] = D::Vector::ZERO;
+                    wfn_b[q] = 0.0;
+                    continue;
+                }
+                let nrm = D::unit(wall.axis) * (-wall.side.inward());
+                let vwall = D::unit(wall.axis) * wall.velocity;
+                let vrel = vwall - (view.vel[k] + D::ang_cross(view.omega[k], nrm * r));
+                let input = PairInput::<D> {
+                    n: nrm,
+                    delta: -gap,
+                    vrel,
+                    rstar: r,
+                    mstar: view.mass[k],
+                    ft_old: wft_b[q],
+                    mu: wall.friction,
+                    wall: true,
+                };
+                let out = pair_force_law::<D, HERTZ>(c, &input);
+                let li = k - base;
+                f_b[li] += out.force_i;
+                t_b[li] += out.cross * r;
+                s_b[li] += out.fn_.max(0.0);
+                wft_b[q] = out.ft_spring;
+                wfn_b[q] = out.fn_;
+                let sum = &mut sums[w];
+                sum.force += out.fn_.max(0.0);
+                sum.stiffness += out.kn;
+                sum.contacts += 1;
+            }
+            sums
         };
-        if threads {
-            tasks.into_par_iter().for_each(run);
-        } else {
-            tasks.into_iter().for_each(run);
+        // Thread t runs the blocks of its share (the same grains as in the other stages).
+        let bounds = shares(team, n, bsz);
+        let mut groups: Vec<Vec<BlockTask<'_, D>>> =
+            (0..bounds.len() - 1).map(|_| Vec::new()).collect();
+        for task in tasks {
+            let t = bounds.partition_point(|&g0| g0 <= task.b * bsz) - 1;
+            groups[t].push(task);
         }
-        // Cross pairs, added to their second grain in pair order.
-        let (cs, cp, pfn, pforce, pcross, radius): (
-            &[u32],
-            &[u32],
-            &[f64],
-            &[D::Vector],
-            &[D::Angular],
-            &[f64],
-        ) = (cross_start, cross_pairs, fn_, pforce, pcross, &g.radius);
-        let add = |(k, (f, (t, s))): (usize, (&mut D::Vector, (&mut D::Angular, &mut f64)))| {
+        let groups: Vec<Mutex<Option<Vec<BlockTask<'_, D>>>>> =
+            groups.into_iter().map(|g| Mutex::new(Some(g))).collect();
+        let sums: Vec<Vec<WallSum>> = on_each_thread(team, |t| {
+            let Some(tasks) = take_share(&groups, t) else {
+                return Vec::new();
+            };
+            tasks.into_iter().map(run).collect::<Vec<_>>()
+        })
+        .into_iter()
+        .flatten()
+        .collect();
+        for wall in &mut self.walls {
+            wall.force = 0.0;
+            wall.stiffness = 0.0;
+            wall.contacts = 0;
+        }
+        for block in &sums {
+            for (wall, sum) in self.walls.iter_mut().zip(block) {
+                wall.force += sum.force;
+                wall.stiffness += sum.stiffness;
+                wall.contacts += sum.contacts;
+            }
+        }
+    }
+
+    /// Finish the forces: add each grain's cross-block pairs (in pair order, see
+    /// `neighbours.rs`), then, with `KICK`, apply the closing half kick v += ½Δt (F + F_damp)/m
+    /// in the same pass.
+    fn gather<const KICK: bool, const DAMP: bool>(&mut self) {
+        let h = 0.5 * self.dt;
+        let c = self.material.damping.local;
+        let team = self.team();
+        let g = &mut self.grains;
+        let pl = &self.pairs;
+        let (cs, cp, pfn, pforce, pcross): (&[u32], &[u32], &[f64], &[D::Vector], &[D::Angular]) = (
+            &pl.cross_start,
+            &pl.cross_pairs,
+            &pl.fn_,
+            &pl.force,
+            &pl.cross,
+        );
+        let (radius, im, ii) = (&g.radius, &g.inv_mass, &g.inv_inertia);
+        let one = |k: usize,
+                   f: &mut D::Vector,
+                   t: &mut D::Angular,
+                   s: &mut f64,
+                   v: &mut D::Vector,
+                   w: &mut D::Angular| {
             for &p in &cp[cs[k] as usize..cs[k + 1] as usize] {
                 let p = p as usize;
                 if pfn[p].is_nan() {
@@ -392,108 +593,48 @@ impl<D: Dim> World<D> {
                 *t += pcross[p] * radius[k];
                 *s += pfn[p].max(0.0);
             }
-        };
-        if threads && n >= 4 * MIN_LEN {
-            g.force
-                .par_iter_mut()
-                .zip(g.torque.par_iter_mut().zip(g.sum_fn.par_iter_mut()))
-                .enumerate()
-                .with_min_len(MIN_LEN)
-                .for_each(add);
-        } else {
-            g.force
-                .iter_mut()
-                .zip(g.torque.iter_mut().zip(g.sum_fn.iter_mut()))
-                .enumerate()
-                .for_each(add);
-        }
-    }
-
-    fn wall_and_body_forces(&mut self, c: &LawConsts) {
-        for wall in &mut self.walls {
-            wall.force = 0.0;
-            wall.stiffness = 0.0;
-            wall.contacts = 0;
-        }
-        let g = &mut self.grains;
-        for q in 0..self.wall_pairs.len() {
-            let (k, w) = (self.wall_pairs[q].0 as usize, self.wall_pairs[q].1 as usize);
-            let wall = &mut self.walls[w];
-            let r = g.radius[k];
-            let gap = wall.gap(D::get(g.pos[k], wall.axis), r);
-            if gap >= 0.0 || !wall.present() {
-                self.wall_ft[q] = D::Vector::ZERO;
-                self.wall_fn[q] = 0.0;
-                continue;
+            if KICK {
+                let (f, t) = (*f, *t);
+                if DAMP {
+                    *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
+                    *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
+                } else {
+                    *v += f * (im[k] * h);
+                    *w += t * (ii[k] * h);
+                }
             }
-            let n = D::unit(wall.axis) * (-wall.side.inward());
-            let vwall = D::unit(wall.axis) * wall.velocity;
-            let vrel = vwall - (g.vel[k] + D::ang_cross(g.omega[k], n * r));
-            let input = PairInput::<D> {
-                n,
-                delta: -gap,
-                vrel,
-                rstar: r,
-                mstar: g.mass[k],
-                ft_old: self.wall_ft[q],
-                mu: wall.friction,
-                wall: true,
+        };
+        let bounds = shares(team, g.len(), pl.block);
+        let parts: Vec<_> = split_mut(&mut g.force, &bounds)
+            .into_iter()
+            .zip(split_mut(&mut g.torque, &bounds))
+            .zip(split_mut(&mut g.sum_fn, &bounds))
+            .zip(split_mut(&mut g.vel, &bounds))
+            .zip(split_mut(&mut g.omega, &bounds))
+            .zip(bounds.iter().copied())
+            .map(|(((((f, t), s), v), w), off)| Mutex::new(Some((off, f, t, s, v, w))))
+            .collect();
+        on_each_thread(team, |th| {
+            let Some((off, f, t, s, v, w)) = take_share(&parts, th) else {
+                return;
             };
-            let out = pair_force(c, &input);
-            g.force[k] += out.force_i;
-            g.torque[k] += out.cross * r;
-            g.sum_fn[k] += out.fn_.max(0.0);
-            self.wall_ft[q] = out.ft_spring;
-            self.wall_fn[q] = out.fn_;
-            wall.force += out.fn_.max(0.0);
-            wall.stiffness += out.kn;
-            wall.contacts += 1;
-        }
-        let grav = self.gravity;
-        if grav != D::Vector::ZERO {
-            for k in 0..g.len() {
-                g.force[k] += grav * g.mass[k];
-            }
-        }
-    }
-
-    fn kick(&mut self) {
-        if self.material.damping.local > 0.0 {
-            self.kick_impl::<true>()
-        } else {
-            self.kick_impl::<false>()
-        }
-    }
-
-    fn kick_impl<const DAMP: bool>(&mut self) {
-        let h = 0.5 * self.dt;
-        let c = self.material.damping.local;
-        let parallel = self.parallel && self.grains.len() >= 4 * MIN_LEN;
-        let g = &mut self.grains;
-        let (force, torque, im, ii) = (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia);
-        let one = |k: usize, v: &mut D::Vector, w: &mut D::Angular| {
-            let (f, t) = (force[k], torque[k]);
-            if DAMP {
-                *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
-                *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
-            } else {
-                *v += f * (im[k] * h);
-                *w += t * (ii[k] * h);
-            }
-        };
-        if parallel {
-            g.vel
-                .par_iter_mut()
-                .zip(g.omega.par_iter_mut())
-                .enumerate()
-                .with_min_len(MIN_LEN)
-                .for_each(|(k, (v, w))| one(k, v, w));
-        } else {
-            g.vel
+            let it = f
                 .iter_mut()
-                .zip(g.omega.iter_mut())
-                .enumerate()
-                .for_each(|(k, (v, w))| one(k, v, w));
+                .zip(t.iter_mut())
+                .zip(s.iter_mut())
+                .zip(v.iter_mut().zip(w.iter_mut()));
+            for (q, (((f, t), s), (v, w))) in it.enumerate() {
+                one(off + q, f, t, s, v, w);
+            }
+        });
+    }
+
+    /// The cross-block pairs and the closing half kick (see [`Self::gather`]).
+    fn gather_and_kick(&mut self) {
+        if self.material.damping.local > 0.0 {
+            self.gather::<true, true>()
+        } else {
+            self.gather::<true, false>()
         }
     }
 
@@ -582,4 +723,49 @@ impl<D: Dim> World<D> {
         }
         e
     }
+}
+
+/// Grain boundaries of each of `threads` shares of `n` grains: whole blocks of `block` grains,
+/// as equal in number as possible, so that a thread handles the same grains in every stage of
+/// a step and they stay in its cache. Which thread computes what never changes a result.
+fn shares(threads: usize, n: usize, block: usize) -> Vec<usize> {
+    let bsz = if block > 0 {
+        block
+    } else {
+        super::neighbours::block_size(n)
+    };
+    let blocks = n.div_ceil(bsz).max(1);
+    let t = threads.clamp(1, blocks);
+    (0..=t).map(|k| ((k * blocks / t) * bsz).min(n)).collect()
+}
+
+/// `s` cut at `bounds` (from `shares`) into consecutive pieces.
+fn split_mut<'a, X>(mut s: &'a mut [X], bounds: &[usize]) -> Vec<&'a mut [X]> {
+    let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
+    for w in bounds.windows(2) {
+        let (a, r) = std::mem::take(&mut s).split_at_mut(w[1] - w[0]);
+        out.push(a);
+        s = r;
+    }
+    out
+}
+
+/// Run `f(t)` once on each thread of the pool (index t), or `f(0)` here for a team of one.
+/// Thread t is the same worker at every call, so a share stays on one core.
+fn on_each_thread<R: Send>(team: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    if team <= 1 {
+        vec![f(0)]
+    } else {
+        use rayon::prelude::*;
+        (0..team).into_par_iter().map(&f).collect()
+    }
+}
+
+/// Take share `t` out of its slot (each share is taken by exactly one thread).
+fn take_share<X>(parts: &[Mutex<Option<X>>], t: usize) -> Option<X> {
+    parts
+        .get(t)?
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .take()
 }
