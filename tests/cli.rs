@@ -126,6 +126,16 @@ fn bad_scenes_get_clear_errors() {
             "speed",
         ),
         (
+            write("record.toml", TINY),
+            vec!["--set", "record.strain_cells=1"],
+            "strain_cells",
+        ),
+        (
+            write("every.toml", TINY),
+            vec!["--set", "record.every=0"],
+            "every",
+        ),
+        (
             write(
                 "csv.toml",
                 &TINY.replace(

@@ -2,7 +2,8 @@
 //! (α, β, HR, stage size, target, zero lateral strain ↔ free surface, recording) skip
 //! formation and compaction.
 //!
-//! The cache key is a 64-bit FNV-1a hash of psdem's version and of every scene value that
+//! The cache key is a 64-bit FNV-1a hash of psdem's version, of [`PACKING_REVISION`], and of
+//! every scene value that
 //! shapes the compacted packing: `dim`, `seed`, `[grains]` (and a CSV file's contents),
 //! `[material]`, `[box]`, `[time]` and the protocol's compaction settings (stress, growth,
 //! damping, tolerances, step cap, and whether compaction is isotropic). Checkpoints live in
@@ -71,12 +72,16 @@ fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
     h
 }
 
+/// Bumped whenever the code that forms and compacts a packing changes its result (grain order,
+/// force summation order, formation protocol), so that stale checkpoints are never reused.
+pub const PACKING_REVISION: u32 = 2;
+
 /// The cache key of a scene's compacted packing (see the module documentation).
 pub fn checkpoint_key(scene: &Scene) -> String {
     let f = &scene.file;
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     let mut feed = |s: String| h = fnv1a(s.as_bytes(), fnv1a(b"|", h));
-    feed(env!("CARGO_PKG_VERSION").to_owned());
+    feed(format!("{}|{PACKING_REVISION}", env!("CARGO_PKG_VERSION")));
     feed(format!("{}|{}", f.dim, f.seed));
     feed(format!("{:?}", f.grains));
     if let GrainsSpec::Csv { path } = &f.grains {

@@ -122,6 +122,8 @@ pub struct Protocol<D: Dim> {
     shrink_left: u64,
     growth: Vec<f64>,
     stage_shrink: Vec<f64>,
+    /// Each grain's largest shrinkage this stage (m): the radius and overlap caps.
+    stage_cap: Vec<f64>,
     m0_sum: f64,
     fraction: f64,
     friction: (f64, f64),
@@ -171,6 +173,7 @@ impl<D: Dim> Protocol<D> {
             shrink_left: 0,
             growth: Vec::new(),
             stage_shrink: Vec::new(),
+            stage_cap: Vec::new(),
             m0_sum: 0.0,
             fraction,
             friction: (
@@ -615,7 +618,7 @@ impl<D: Dim> Protocol<D> {
         self.h0 = self.height();
         self.stage = 0;
         self.shrink_left = self.scene.file.dissolution.shrink_steps;
-        self.stage_shrink = vec![0.0; self.world.grains.len()];
+        self.begin_stage();
         self.phase = Phase::Dissolving;
         self.phase_steps = 0;
         self.events.push(format!(
@@ -627,9 +630,23 @@ impl<D: Dim> Protocol<D> {
         ));
     }
 
+    /// Reset the per-stage shrinkage and set each grain's cap for the stage: the smaller of
+    /// `max_shrink_fraction` of its initial radius and `max_shrink_overlap` of its largest
+    /// contact overlap now.
+    fn begin_stage(&mut self) {
+        let ds = &self.scene.file.dissolution;
+        let overlaps = self.world.max_overlaps();
+        let g = &self.world.grains;
+        self.stage_shrink = vec![0.0; g.len()];
+        self.stage_cap = (0..g.len())
+            .map(|k| {
+                (ds.max_shrink_fraction * g.radius0[k]).min(ds.max_shrink_overlap * overlaps[k])
+            })
+            .collect();
+    }
+
     /// Apply one step of the dissolution law with a per-stage cap on each grain's shrinkage.
     fn shrink(&mut self) {
-        let ds = &self.scene.file.dissolution;
         let dt = self.world.dt;
         let (alpha, beta) = (self.alpha, self.beta);
         let density = self.world.material.density;
@@ -641,7 +658,7 @@ impl<D: Dim> Protocol<D> {
             } else {
                 alpha * f.powf(beta)
             };
-            let cap = ds.max_shrink_fraction * g.radius0[k] - self.stage_shrink[k];
+            let cap = self.stage_cap[k] - self.stage_shrink[k];
             let dr = (rate * dt).min(cap.max(0.0));
             if dr > 0.0 {
                 g.radius[k] -= dr;
@@ -687,7 +704,7 @@ impl<D: Dim> Protocol<D> {
         } else {
             self.phase_steps = 0;
             self.shrink_left = ds.shrink_steps;
-            self.stage_shrink.iter_mut().for_each(|s| *s = 0.0);
+            self.begin_stage();
         }
         Progress::StageDone
     }
@@ -704,11 +721,6 @@ impl<D: Dim> Protocol<D> {
         // Removed grains keep counting in M0 (their mass is lost), so mass loss stays exact.
         let mut k = 0;
         self.ref_pos.retain(|_| {
-            k += 1;
-            keep[k - 1]
-        });
-        let mut k = 0;
-        self.stage_shrink.retain(|_| {
             k += 1;
             keep[k - 1]
         });

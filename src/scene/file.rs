@@ -273,8 +273,13 @@ pub struct DissolutionSpec {
     pub target_mass_loss: f64,
     /// Stop after this many stages at the latest.
     pub max_stages: u64,
-    /// Largest radius change per step as a fraction of the radius (a stability guard).
+    /// Largest radius change per stage as a fraction of the grain's radius at the start of
+    /// dissolution (a stability guard).
     pub max_shrink_fraction: f64,
+    /// Largest radius change per stage as a fraction of the grain's largest contact overlap at
+    /// the start of the stage, so that no stage opens a loaded contact at once (a guard that
+    /// only binds at very high α).
+    pub max_shrink_overlap: f64,
     /// Grains below this fraction of their initial radius are removed (mass counted as lost).
     pub removal_fraction: f64,
 }
@@ -288,6 +293,7 @@ impl Default for DissolutionSpec {
             target_mass_loss: 0.25,
             max_stages: 2000,
             max_shrink_fraction: 1e-4,
+            max_shrink_overlap: 1.0,
             removal_fraction: 0.05,
         }
     }

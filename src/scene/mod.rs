@@ -264,6 +264,12 @@ impl Scene {
             0.1,
         )?;
         in_range(
+            "dissolution.max_shrink_overlap",
+            ds.max_shrink_overlap,
+            1e-6,
+            1e3,
+        )?;
+        in_range(
             "dissolution.removal_fraction",
             ds.removal_fraction,
             0.0,
@@ -286,6 +292,9 @@ impl Scene {
             for &v in circle {
                 in_range(&format!("measure.circles[{c}]"), v, 0.0, 1.0)?;
             }
+        }
+        if let Err(crate::record::RecordError::Config(msg)) = f.record.validate() {
+            return Err(self.err("record", msg));
         }
         Ok(())
     }

@@ -206,6 +206,19 @@ impl<D: Dim> World<D> {
         out
     }
 
+    /// Each grain's largest contact overlap (grain–grain or grain–wall, m; 0 without contacts).
+    pub fn max_overlaps(&self) -> Vec<f64> {
+        let mut out = vec![0.0f64; self.grains.len()];
+        for c in self.grain_contacts(0.0) {
+            out[c.i] = out[c.i].max(c.overlap);
+            out[c.j] = out[c.j].max(c.overlap);
+        }
+        for c in self.wall_contacts() {
+            out[c.grain] = out[c.grain].max(c.overlap);
+        }
+        out
+    }
+
     /// The largest normal contact force of the last step (grain–grain or grain–wall, N).
     pub fn max_contact_force(&self) -> f64 {
         let grains = self
