@@ -411,10 +411,12 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
 }
 
 #[test]
-fn one_and_two_threads_give_bitwise_identical_states() {
+fn one_two_and_three_threads_give_bitwise_identical_states() {
     let a = state_after::<D2>(1, 1500);
     let b = state_after::<D2>(2, 1500);
     assert!(a == b, "2D: 1 and 2 threads differ");
+    let c = state_after::<D2>(3, 1500);
+    assert!(a == c, "2D: 1 and 3 threads differ");
     let a = state_after::<D3>(1, 600);
     let b = state_after::<D3>(2, 600);
     assert!(a == b, "3D: 1 and 2 threads differ");

@@ -6,11 +6,13 @@ mod grains;
 mod health;
 mod neighbours;
 mod step;
+mod team;
 mod walls;
 
 pub use grains::Grains;
 pub use health::HealthError;
 pub use neighbours::PairList;
+pub use team::Team;
 pub use walls::{Side, Wall, WallMode};
 
 use crate::math::{Dim, VectorOps};
@@ -100,6 +102,19 @@ pub struct World<D: Dim> {
     pub(crate) dirty: bool,
     /// Number of neighbour-list builds.
     pub rebuilds: u64,
+    /// The threads that share a step (made on first use; a clone makes its own).
+    pub(crate) team: TeamSlot,
+}
+
+/// A world's [`Team`]. Cloning a world does not share it: two worlds stepped on two threads
+/// at once must not share helpers.
+#[derive(Debug, Default)]
+pub(crate) struct TeamSlot(pub(crate) Option<std::sync::Arc<Team>>);
+
+impl Clone for TeamSlot {
+    fn clone(&self) -> Self {
+        Self(None)
+    }
 }
 
 impl<D: Dim> World<D> {
@@ -126,6 +141,7 @@ impl<D: Dim> World<D> {
             build_wall_pos: Vec::new(),
             dirty: true,
             rebuilds: 0,
+            team: TeamSlot::default(),
         }
     }
 

@@ -18,10 +18,10 @@
 //! Local (Cundall) damping enters only the kicks; `grains.force` keeps the undamped net force,
 //! so the unbalanced-force ratio measures true equilibrium.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use super::{PairList, WallMode, World};
+use super::{PairList, Team, WallMode, World};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{LawConsts, PairInput, pair_force_law, pair_force_law_a};
 
@@ -102,13 +102,17 @@ impl<D: Dim> World<D> {
         self.parallel && rayon::current_num_threads() > 1
     }
 
-    /// Threads that share a step's work: the pool's, or one for small worlds.
-    fn team(&self) -> usize {
-        if self.use_threads() && self.grains.len() >= 2 * MIN_LEN {
-            rayon::current_num_threads()
-        } else {
-            1
+    /// The team that shares a step's work: as many threads as the pool has, or none (this
+    /// thread alone) for one thread or a small world.
+    fn team(&mut self) -> Option<Arc<Team>> {
+        if !(self.use_threads() && self.grains.len() >= 2 * MIN_LEN) {
+            return None;
         }
+        let want = rayon::current_num_threads();
+        if self.team.0.as_ref().map(|t| t.size()) != Some(want) {
+            self.team.0 = Some(Arc::new(Team::new(want)));
+        }
+        self.team.0.clone()
     }
 
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
@@ -147,7 +151,7 @@ impl<D: Dim> World<D> {
                 ((*x - bp[k]).length_squared(), radius[k] - br[k])
             };
             let max2 = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1.max(b.1));
-            let bounds = shares(team, g.len(), self.pairs.block);
+            let bounds = shares(size_of(&team), g.len(), self.pairs.block);
             let parts: Vec<_> = split_mut(&mut g.pos, &bounds)
                 .into_iter()
                 .zip(split_mut(&mut g.vel, &bounds))
@@ -155,7 +159,7 @@ impl<D: Dim> World<D> {
                 .zip(bounds.iter().copied())
                 .map(|(((x, v), w), off)| Mutex::new(Some((off, x, v, w))))
                 .collect();
-            let (d2, grow) = on_each_thread(team, |t| {
+            let (d2, grow) = on_each_thread(team.as_deref(), |t| {
                 let Some((off, x, v, w)) = take_share(&parts, t) else {
                     return (0.0, 0.0);
                 };
@@ -529,7 +533,7 @@ impl<D: Dim> World<D> {
             sums
         };
         // Thread t runs the blocks of its share (the same grains as in the other stages).
-        let bounds = shares(team, n, bsz);
+        let bounds = shares(size_of(&team), n, bsz);
         let mut groups: Vec<Vec<BlockTask<'_, D>>> =
             (0..bounds.len() - 1).map(|_| Vec::new()).collect();
         for task in tasks {
@@ -538,7 +542,7 @@ impl<D: Dim> World<D> {
         }
         let groups: Vec<Mutex<Option<Vec<BlockTask<'_, D>>>>> =
             groups.into_iter().map(|g| Mutex::new(Some(g))).collect();
-        let sums: Vec<Vec<WallSum>> = on_each_thread(team, |t| {
+        let sums: Vec<Vec<WallSum>> = on_each_thread(team.as_deref(), |t| {
             let Some(tasks) = take_share(&groups, t) else {
                 return Vec::new();
             };
@@ -604,7 +608,7 @@ impl<D: Dim> World<D> {
                 }
             }
         };
-        let bounds = shares(team, g.len(), pl.block);
+        let bounds = shares(size_of(&team), g.len(), pl.block);
         let parts: Vec<_> = split_mut(&mut g.force, &bounds)
             .into_iter()
             .zip(split_mut(&mut g.torque, &bounds))
@@ -614,7 +618,7 @@ impl<D: Dim> World<D> {
             .zip(bounds.iter().copied())
             .map(|(((((f, t), s), v), w), off)| Mutex::new(Some((off, f, t, s, v, w))))
             .collect();
-        on_each_thread(team, |th| {
+        on_each_thread(team.as_deref(), |th| {
             let Some((off, f, t, s, v, w)) = take_share(&parts, th) else {
                 return;
             };
@@ -750,15 +754,17 @@ fn split_mut<'a, X>(mut s: &'a mut [X], bounds: &[usize]) -> Vec<&'a mut [X]> {
     out
 }
 
-/// Run `f(t)` once on each thread of the pool (index t), or `f(0)` here for a team of one.
-/// Thread t is the same worker at every call, so a share stays on one core.
-fn on_each_thread<R: Send>(team: usize, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
-    if team <= 1 {
-        vec![f(0)]
-    } else {
-        use rayon::prelude::*;
-        (0..team).into_par_iter().map(&f).collect()
+/// Run `f(t)` once on each member t of the team, or `f(0)` here without one.
+fn on_each_thread<R: Send>(team: Option<&Team>, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    match team {
+        Some(team) => team.run_collect(f),
+        None => vec![f(0)],
     }
+}
+
+/// Threads in a team (1 without one).
+fn size_of(team: &Option<Arc<Team>>) -> usize {
+    team.as_ref().map_or(1, |t| t.size())
 }
 
 /// Take share `t` out of its slot (each share is taken by exactly one thread).
