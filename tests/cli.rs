@@ -338,3 +338,41 @@ fn a_run_from_the_checkpoint_reports_the_same_stages() {
         "the resumed run should repeat the fresh one stage for stage"
     );
 }
+
+/// A full disk: `/dev/full` accepts opening and fails every write with "No space left on
+/// device". A recording that cannot be written stops the run with that message and a non-zero
+/// exit, and the metrics of the stages completed before it stay on disk; metrics that cannot
+/// be written stop the run at once.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_disk_is_a_clear_error_and_keeps_what_was_written() {
+    let d = tmp("full");
+    let scene = d.join("tiny.toml");
+    std::fs::write(&scene, TINY).expect("write");
+    let run = |name: &str| {
+        psdem(
+            &[
+                "run",
+                scene.to_str().expect("utf8"),
+                "--out",
+                d.join(format!("{name}.rrd")).to_str().expect("utf8"),
+                "--quiet",
+                "--no-cache",
+            ],
+            &d,
+        )
+    };
+    // The recording on a full disk.
+    std::os::unix::fs::symlink("/dev/full", d.join("rec.rrd")).expect("symlink");
+    let out = run("rec");
+    assert_fails_with(&out, "No space left on device");
+    let csv = std::fs::read_to_string(d.join("rec.metrics.csv")).expect("metrics kept");
+    assert!(
+        csv.lines().count() >= 2,
+        "the header and the stages completed before the failure: {csv}"
+    );
+    // The metrics on a full disk.
+    std::os::unix::fs::symlink("/dev/full", d.join("met.metrics.csv")).expect("symlink");
+    let out = run("met");
+    assert_fails_with(&out, "No space left on device");
+}

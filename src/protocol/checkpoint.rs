@@ -74,7 +74,7 @@ fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
 
 /// Bumped whenever the code that forms and compacts a packing changes its result (grain order,
 /// force summation order, formation protocol), so that stale checkpoints are never reused.
-pub const PACKING_REVISION: u32 = 2;
+pub const PACKING_REVISION: u32 = 5;
 
 /// The cache key of a scene's compacted packing (see the module documentation).
 pub fn checkpoint_key(scene: &Scene) -> String {

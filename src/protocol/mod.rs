@@ -2,7 +2,9 @@
 //!
 //! ```text
 //! Forming     grains grow from their placement size to full size: no friction, no gravity
-//! Settling    friction and gravity on, relax to equilibrium
+//! Settling    first, still frictionless and weightless, the grown packing's stress is released
+//!             (the top wall, or every wall when isotropic, backs off to 2 % of the target) so
+//!             that compaction loads monotonically; then friction and gravity on, relax
 //! Compacting  servo wall(s) to the target stress (zero lateral strain: top wall; isotropic:
 //!             every wall); the compacted packing is checkpointed here
 //! Unloading   free surface only: the top wall is removed, relax under self weight
@@ -74,6 +76,9 @@ pub enum Progress {
     Finished,
 }
 
+/// Stress (fraction of the target) the formation stress is released to before settling.
+pub const RELEASE_STRESS: f64 = 0.02;
+
 /// How often (in steps) the equilibrium criteria are checked.
 const CHECK_EVERY: u64 = 50;
 
@@ -118,6 +123,8 @@ pub struct Protocol<D: Dim> {
     growth_done_steps: u64,
     paused_steps: u64,
     growth_end: Option<u64>,
+    /// Settling: the formation stress has been released (see the module documentation).
+    released: bool,
     phase_steps: u64,
     shrink_left: u64,
     growth: Vec<f64>,
@@ -169,6 +176,7 @@ impl<D: Dim> Protocol<D> {
             growth_done_steps: 0,
             paused_steps: 0,
             growth_end: None,
+            released: false,
             phase_steps: 0,
             shrink_left: 0,
             growth: Vec::new(),
@@ -383,6 +391,22 @@ impl<D: Dim> Protocol<D> {
             Phase::Settling => {
                 self.world.step();
                 self.phase_steps += 1;
+                if !self.released {
+                    // Done when the packing has followed the wall: the servo wall(s) back at
+                    // the release stress (not merely out of contact) and in equilibrium.
+                    let target = RELEASE_STRESS * pp.stress;
+                    let low = self.phase_steps % CHECK_EVERY == 0
+                        && self.servo_walls().iter().all(|&w| {
+                            let s = self.world.wall_stress(w);
+                            s >= 0.5 * target && s <= 2.0 * target
+                        })
+                        && self.balanced();
+                    if low || self.phase_steps >= pp.max_steps {
+                        self.note_cap("release of the formation stress", low);
+                        self.end_release();
+                    }
+                    return Progress::Running;
+                }
                 let relaxed = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
                 if relaxed || self.phase_steps >= pp.max_steps {
                     self.note_cap("settling", relaxed);
@@ -492,14 +516,66 @@ impl<D: Dim> Protocol<D> {
         }
     }
 
+    /// After growth: if the grown packing presses on the walls harder than a few % of the
+    /// target, the top wall (every wall when isotropic) is servo-controlled to
+    /// [`RELEASE_STRESS`] of the target, frictionless and weightless, before friction and gravity
+    /// come on. Otherwise compaction would first unload the top and leave a locked-in
+    /// horizontal stress (an overconsolidated packing, K0 > 1).
     fn begin_settling(&mut self) {
+        self.phase = Phase::Settling;
+        self.phase_steps = 0;
+        let stress = self.params().stress;
+        let v = D::VERTICAL;
+        let isotropic = self.boundary == Boundary::Isotropic;
+        let mut any = false;
+        for w in 0..self.world.walls.len() {
+            let wall = &self.world.walls[w];
+            let top = wall.axis == v && wall.side == Side::Upper;
+            if wall.present()
+                && (top || isotropic)
+                && self.world.wall_stress(w) > 5.0 * RELEASE_STRESS * stress
+            {
+                self.world.walls[w].mode = WallMode::Servo {
+                    stress: RELEASE_STRESS * stress,
+                };
+                any = true;
+            }
+        }
+        self.released = !any;
+        if any {
+            self.events.push(format!(
+                "releasing the formation stress ({:.1} kPa on the top wall) to {:.1} kPa",
+                self.top_stress() / 1e3,
+                RELEASE_STRESS * stress / 1e3
+            ));
+        } else {
+            self.end_release();
+        }
+    }
+
+    /// Walls fixed again; friction and gravity on.
+    fn end_release(&mut self) {
+        self.released = true;
+        for wall in &mut self.world.walls {
+            if matches!(wall.mode, WallMode::Servo { .. }) {
+                wall.mode = WallMode::Fixed;
+                wall.velocity = 0.0;
+            }
+        }
         self.world.material.friction = self.friction.0;
         for wall in &mut self.world.walls {
             wall.friction = self.friction.1;
         }
         self.world.gravity = self.gravity;
-        self.phase = Phase::Settling;
         self.phase_steps = 0;
+    }
+
+    /// Normal stress on the top wall (Pa).
+    fn top_stress(&self) -> f64 {
+        let v = D::VERTICAL;
+        (0..self.world.walls.len())
+            .find(|&w| self.world.walls[w].axis == v && self.world.walls[w].side == Side::Upper)
+            .map_or(0.0, |w| self.world.wall_stress(w))
     }
 
     fn servo_walls(&self) -> Vec<usize> {
@@ -531,11 +607,13 @@ impl<D: Dim> Protocol<D> {
                 wall.mode = WallMode::Servo { stress: pp.stress };
             }
         }
+        self.world.servo_soft = true;
         self.phase = Phase::Compacting;
         self.phase_steps = 0;
     }
 
     fn after_compaction(&mut self) {
+        self.world.servo_soft = false;
         self.phase_steps = 0;
         if self.boundary == Boundary::FreeSurface {
             let v = D::VERTICAL;

@@ -84,6 +84,8 @@ pub struct World<D: Dim> {
     pub skin: f64,
     /// Force computation on several threads (result identical to one thread).
     pub parallel: bool,
+    /// Servo walls slow down as they near their target stress (compaction; see `servo`).
+    pub servo_soft: bool,
     /// Time spent per stage of the step.
     pub times: StageTimes,
     /// Grain–grain candidate pairs with their tangential history.
@@ -142,6 +144,7 @@ impl<D: Dim> World<D> {
             dirty: true,
             rebuilds: 0,
             team: TeamSlot::default(),
+            servo_soft: false,
         }
     }
 

@@ -65,6 +65,8 @@ const MIN_LEN: usize = 1024;
 pub const SERVO_GAIN: f64 = 0.5;
 /// See [`SERVO_GAIN`].
 pub const SERVO_MAX_STEP: f64 = 1e-3;
+/// Smallest relative stress error used for the soft servo's cap (so it never stalls).
+pub const SERVO_SOFT_FLOOR: f64 = 3e-3;
 
 impl<D: Dim> World<D> {
     /// Advance one time step. See the module documentation for the order of the stages.
@@ -643,7 +645,11 @@ impl<D: Dim> World<D> {
     }
 
     /// Servo walls (REFERENCE §4): v = a A (σ_target − σ) / (k_sum Δt) towards the grains,
-    /// capped at [`SERVO_MAX_STEP`] mean radii per step.
+    /// capped at [`SERVO_MAX_STEP`] mean radii per step. With `servo_soft` (compaction) the cap
+    /// shrinks with the square of the relative stress error, so that the wall arrives at the
+    /// target slowly: a wall still moving fast when the target is reached overshoots it (the
+    /// stress it measures lags the packing by a wave transit), and backing off leaves a
+    /// locked-in horizontal stress (K0 > 1).
     fn servo(&mut self) {
         if !self
             .walls
@@ -660,6 +666,12 @@ impl<D: Dim> World<D> {
             if let WallMode::Servo { stress } = wall.mode {
                 let area = D::cross_section(hi - lo, wall.axis);
                 let measured = wall.force / area;
+                let cap = if self.servo_soft && stress > 0.0 {
+                    let e = ((stress - measured) / stress).abs().clamp(SERVO_SOFT_FLOOR, 1.0);
+                    cap * e * e
+                } else {
+                    cap
+                };
                 let inward = if wall.stiffness > 0.0 {
                     SERVO_GAIN * area * (stress - measured) / (wall.stiffness * self.dt)
                 } else {
