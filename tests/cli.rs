@@ -341,8 +341,9 @@ fn a_run_from_the_checkpoint_reports_the_same_stages() {
 
 /// A full disk: `/dev/full` accepts opening and fails every write with "No space left on
 /// device". A recording that cannot be written stops the run with that message and a non-zero
-/// exit, and the metrics of the stages completed before it stay on disk; metrics that cannot
-/// be written stop the run at once.
+/// exit (at its first write, before any stage), leaving a valid metrics file; metrics that
+/// cannot be written stop the run at once. (Each stage's metrics row is written and synced
+/// before its recording, so a disk that fills mid-run keeps every completed stage's row.)
 #[cfg(target_os = "linux")]
 #[test]
 fn a_full_disk_is_a_clear_error_and_keeps_what_was_written() {
@@ -368,8 +369,8 @@ fn a_full_disk_is_a_clear_error_and_keeps_what_was_written() {
     assert_fails_with(&out, "No space left on device");
     let csv = std::fs::read_to_string(d.join("rec.metrics.csv")).expect("metrics kept");
     assert!(
-        csv.lines().count() >= 2,
-        "the header and the stages completed before the failure: {csv}"
+        csv.starts_with("stage,") && csv.ends_with('\n'),
+        "a valid metrics file (its header and any completed stage): {csv}"
     );
     // The metrics on a full disk.
     std::os::unix::fs::symlink("/dev/full", d.join("met.metrics.csv")).expect("symlink");

@@ -667,7 +667,9 @@ impl<D: Dim> World<D> {
                 let area = D::cross_section(hi - lo, wall.axis);
                 let measured = wall.force / area;
                 let cap = if self.servo_soft && stress > 0.0 {
-                    let e = ((stress - measured) / stress).abs().clamp(SERVO_SOFT_FLOOR, 1.0);
+                    let e = ((stress - measured) / stress)
+                        .abs()
+                        .clamp(SERVO_SOFT_FLOOR, 1.0);
                     cap * e * e
                 } else {
                     cap
