@@ -314,7 +314,8 @@ impl<D: Dim> World<D> {
             n,
             delta,
             vrel,
-            rstar: if HERTZ { ri * rj / (ri + rj) } else { 0.0 },
+            // Unused: the Hertz contact radius `a` comes from `pair_geometry`.
+            rstar: 0.0,
             mstar,
             ft_old,
             mu: c.mu,
@@ -369,51 +370,61 @@ impl<D: Dim> World<D> {
         let walls = &self.walls;
         let wall_pairs = &self.wall_pairs;
         let blocks = n.div_ceil(bsz);
+        // Each block's pairs, wall pairs (sorted by grain: a contiguous run per block) and grains.
+        let pair_bounds: Vec<usize> = bs.iter().map(|&p| p as usize).collect();
+        let grain_bounds: Vec<usize> = (0..=blocks).map(|b| (b * bsz).min(n)).collect();
+        let wall_bounds: Vec<usize> = grain_bounds
+            .iter()
+            .map(|&g0| wall_pairs.partition_point(|&(k, _)| (k as usize) < g0))
+            .collect();
+        let mut ft_s = split_mut(ft, &pair_bounds).into_iter();
+        let mut fn_s = split_mut(fn_, &pair_bounds).into_iter();
+        let mut pf_s = split_mut(pforce, &pair_bounds).into_iter();
+        let mut pc_s = split_mut(pcross, &pair_bounds).into_iter();
+        let mut wft_s = split_mut(&mut self.wall_ft, &wall_bounds).into_iter();
+        let mut wfn_s = split_mut(&mut self.wall_fn, &wall_bounds).into_iter();
+        let mut f_s = split_mut(&mut g.force, &grain_bounds).into_iter();
+        let mut t_s = split_mut(&mut g.torque, &grain_bounds).into_iter();
+        let mut s_s = split_mut(&mut g.sum_fn, &grain_bounds).into_iter();
         let mut tasks = Vec::with_capacity(blocks);
-        let (mut ft_r, mut fn_r, mut pf_r, mut pc_r) =
-            (&mut ft[..], &mut fn_[..], &mut pforce[..], &mut pcross[..]);
-        let (mut wft_r, mut wfn_r) = (&mut self.wall_ft[..], &mut self.wall_fn[..]);
-        let (mut f_r, mut t_r, mut s_r) = (&mut g.force[..], &mut g.torque[..], &mut g.sum_fn[..]);
-        // Wall pairs are sorted by grain: each block owns a contiguous run of them.
-        let mut wq = 0;
-        for b in 0..blocks {
-            let np = (bs[b + 1] - bs[b]) as usize;
-            let ng = bsz.min(n - b * bsz);
-            let wq0 = wq;
-            while wq < wall_pairs.len() && (wall_pairs[wq].0 as usize) < b * bsz + ng {
-                wq += 1;
-            }
-            let nw = wq - wq0;
-            let (a, r) = std::mem::take(&mut ft_r).split_at_mut(np);
-            ft_r = r;
-            let (bn, r) = std::mem::take(&mut fn_r).split_at_mut(np);
-            fn_r = r;
-            let (pf, r) = std::mem::take(&mut pf_r).split_at_mut(np);
-            pf_r = r;
-            let (pc, r) = std::mem::take(&mut pc_r).split_at_mut(np);
-            pc_r = r;
-            let (wf, r) = std::mem::take(&mut wft_r).split_at_mut(nw);
-            wft_r = r;
-            let (wn, r) = std::mem::take(&mut wfn_r).split_at_mut(nw);
-            wfn_r = r;
-            let (f, r) = std::mem::take(&mut f_r).split_at_mut(ng);
-            f_r = r;
-            let (t, r) = std::mem::take(&mut t_r).split_at_mut(ng);
-            t_r = r;
-            let (sf, r) = std::mem::take(&mut s_r).split_at_mut(ng);
-            s_r = r;
+        for (b, &wq0) in wall_bounds.iter().enumerate().take(blocks) {
+            // Every iterator has exactly `blocks` pieces.
+            let (
+                Some(ft),
+                Some(fn_),
+                Some(pf),
+                Some(pc),
+                Some(wft),
+                Some(wfn),
+                Some(f),
+                Some(t),
+                Some(s),
+            ) = (
+                ft_s.next(),
+                fn_s.next(),
+                pf_s.next(),
+                pc_s.next(),
+                wft_s.next(),
+                wfn_s.next(),
+                f_s.next(),
+                t_s.next(),
+                s_s.next(),
+            )
+            else {
+                break;
+            };
             tasks.push(BlockTask {
                 b,
-                ft: a,
-                fn_: bn,
+                ft,
+                fn_,
                 pf,
                 pc,
                 wq0,
-                wft: wf,
-                wfn: wn,
+                wft,
+                wfn,
                 f,
                 t,
-                s: sf,
+                s,
             });
         }
         let run = |task: BlockTask<'_, D>| -> Vec<WallSum> {
