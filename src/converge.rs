@@ -243,6 +243,8 @@ pub struct Base {
     pub growth_steps: u64,
     /// `protocol.max_steps`.
     pub max_steps: u64,
+    /// `dissolution.stage_mass_loss`: stages sized by mass, which the α rows then scale.
+    pub stage_mass_loss: Option<f64>,
 }
 
 impl Base {
@@ -282,6 +284,7 @@ impl Base {
             shrink_steps: f.dissolution.shrink_steps,
             growth_steps: p.growth_steps,
             max_steps: p.max_steps,
+            stage_mass_loss: f.dissolution.stage_mass_loss,
         })
     }
 }
@@ -343,6 +346,13 @@ pub fn plan_ladder(base: &Base, ladder: &Ladder) -> Result<(Vec<Setting>, Vec<St
                     .max(scale_steps(base.max_stages, stage_ratio))
             ),
         ];
+        if let Some(m) = base.stage_mass_loss {
+            // Stages sized by mass: α only sets the stage size, through this key.
+            sets.push(format!(
+                "dissolution.stage_mass_loss={:?}",
+                m * alpha / base.alpha
+            ));
+        }
         if ladder.keep_physical_time {
             sets.push(format!(
                 "dissolution.shrink_steps={}",
@@ -2240,6 +2250,7 @@ mod tests {
             shrink_steps: 200,
             growth_steps: 8000,
             max_steps: 40000,
+            stage_mass_loss: None,
         }
     }
 
@@ -2342,6 +2353,21 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn with_stages_sized_by_mass_the_alpha_rows_scale_the_stage_mass() {
+        let by_mass = Base {
+            stage_mass_loss: Some(1e-3),
+            ..base(false, 0.25)
+        };
+        let (s, _) = plan_ladder(&by_mass, &Ladder::default()).expect("plan");
+        let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
+        assert_eq!(value(by("reference"), "dissolution.stage_mass_loss"), "0.00025");
+        assert_eq!(value(by("alpha_x2"), "dissolution.stage_mass_loss"), "0.002");
+        assert_eq!(value(by("tol_x3"), "dissolution.stage_mass_loss"), "0.00025");
+        let (plain, _) = plan_ladder(&base(false, 0.25), &Ladder::default()).expect("plan");
+        assert!(plain.iter().all(|x| !x.sets.iter().any(|k| k.contains("stage_mass_loss"))));
     }
 
     #[test]

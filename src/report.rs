@@ -163,8 +163,9 @@ pub struct StageReport<D: Dim> {
     pub circles: Vec<(D::Vector, f64)>,
 }
 
-/// Vertical and mean horizontal wall stress (Pa). With no top wall (free surface) the bottom
-/// wall gives σv.
+/// Vertical and mean horizontal wall stress (Pa). With no top wall (free surface) σv is half
+/// the bottom wall's stress, the depth average of a lithostatic σv, as σh is the side walls'
+/// average over the depth.
 pub fn wall_stresses<D: Dim>(p: &Protocol<D>) -> (f64, f64) {
     let w = &p.world;
     let v = D::VERTICAL;
@@ -187,8 +188,10 @@ pub fn wall_stresses<D: Dim>(p: &Protocol<D>) -> (f64, f64) {
             nh += 1;
         }
     }
+    // With no top wall (free surface) the side walls average σh over the depth, and the
+    // bottom wall carries the full weight: the depth average of a lithostatic σv is half of it.
     (
-        sv.unwrap_or(bottom),
+        sv.unwrap_or(0.5 * bottom),
         if nh > 0 { sh / nh as f64 } else { 0.0 },
     )
 }

@@ -12,10 +12,32 @@ fn psdem(args: &[&str], cwd: &Path) -> Output {
         .expect("psdem runs")
 }
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch folder, removed when the test is done with it.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("psdem-cli-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+    Scratch(d)
 }
 
 const TINY: &str = r#"

@@ -185,3 +185,47 @@ fn a_checkpoint_continues_bit_for_bit() {
     );
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
+    let sets = [
+        "protocol.boundary=\"free_surface\"",
+        "dissolution.stage_mass_loss=2e-3",
+        "dissolution.target_mass_loss=0.009",
+        "dissolution.max_shrink_overlap=1e3",
+        "protocol.max_steps=300000",
+    ];
+    let mut p = Protocol::<D2>::new(small(&sets)).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    assert!(
+        p.world.walls.iter().all(|w| w.present() || w.axis == D2::VERTICAL),
+        "only the top wall is removed"
+    );
+    // The bottom wall carries the packing's weight (frictionless side walls); σv from the
+    // walls is its depth average, half of it.
+    let bottom = (0..p.world.walls.len())
+        .find(|&w| p.world.walls[w].axis == D2::VERTICAL && p.world.walls[w].present())
+        .expect("bottom wall");
+    let (lo, hi) = p.world.bounds();
+    let weight: f64 = p.world.grains.mass.iter().sum::<f64>() * 9.81;
+    let carried = p.world.wall_stress(bottom) * (hi - lo).x;
+    assert!((carried / weight - 1.0).abs() < 0.01, "{carried} N vs weight {weight} N");
+    let (sv, _) = wall_stresses(&p);
+    assert!((sv / (0.5 * p.world.wall_stress(bottom)) - 1.0).abs() < 1e-12);
+    let mut losses = vec![p.mass_loss()];
+    while p.phase != Phase::Done {
+        if p.advance(1000) == Progress::StageDone {
+            losses.push(p.mass_loss());
+            assert!(p.last_stage_time > 0.0, "stage {}: τ = 0", p.stage);
+        }
+        assert!(p.stage < 50, "the target is reached in a few stages");
+    }
+    // Four stages of 2e-3, then the last one stops exactly at the target.
+    let steps: Vec<f64> = losses.windows(2).map(|w| w[1] - w[0]).collect();
+    assert_eq!(steps.len(), 5, "{steps:?}");
+    for s in &steps[..4] {
+        assert!((s / 2e-3 - 1.0).abs() < 1e-6, "stage removed {s:.3e}");
+    }
+    assert!((p.mass_loss() / 0.009 - 1.0).abs() < 1e-6, "{}", p.mass_loss());
+    assert_eq!(p.removed_grains, 0);
+}

@@ -131,6 +131,13 @@ pub struct Protocol<D: Dim> {
     stage_shrink: Vec<f64>,
     /// Each grain's largest shrinkage this stage (m): the radius and overlap caps.
     stage_cap: Vec<f64>,
+    /// Stage size by mass: each grain's shrinkage per step this stage (m), from the forces at
+    /// the stage start; empty when the law is applied with the current forces.
+    stage_plan: Vec<f64>,
+    /// The scene's α, against which a changed α scales `stage_mass_loss`.
+    alpha_scene: f64,
+    /// Dissolution time of the last stage (s) when stages are sized by mass.
+    pub last_stage_time: f64,
     m0_sum: f64,
     fraction: f64,
     friction: (f64, f64),
@@ -182,6 +189,9 @@ impl<D: Dim> Protocol<D> {
             growth: Vec::new(),
             stage_shrink: Vec::new(),
             stage_cap: Vec::new(),
+            stage_plan: Vec::new(),
+            alpha_scene: ds.alpha,
+            last_stage_time: 0.0,
             m0_sum: 0.0,
             fraction,
             friction: (
@@ -699,8 +709,16 @@ impl<D: Dim> Protocol<D> {
         self.begin_stage();
         self.phase = Phase::Dissolving;
         self.phase_steps = 0;
+        let by_mass = self
+            .scene
+            .file
+            .dissolution
+            .stage_mass_loss
+            .map_or(String::new(), |m| {
+                format!(", stages of ΔM/M0 = {:.2e}", m * self.alpha / self.alpha_scene)
+            });
         self.events.push(format!(
-            "dissolution begins: α = {:.3e}, β = {}, HR = {:.0} %, {}",
+            "dissolution begins: α = {:.3e}, β = {}, HR = {:.0} %, {}{by_mass}",
             self.alpha,
             self.beta,
             self.hr * 100.0,
@@ -721,10 +739,42 @@ impl<D: Dim> Protocol<D> {
                 (ds.max_shrink_fraction * g.radius0[k]).min(ds.max_shrink_overlap * overlaps[k])
             })
             .collect();
+        self.stage_plan.clear();
+        if let Some(m) = ds.stage_mass_loss {
+            let scale = if self.alpha_scene > 0.0 {
+                self.alpha / self.alpha_scene
+            } else {
+                1.0
+            };
+            let left = (ds.target_mass_loss - self.mass_loss()).max(0.0);
+            let want = (m * scale).min(left) * self.m0_sum;
+            let rates: Vec<f64> = g
+                .sum_fn
+                .iter()
+                .map(|&f| self.alpha * f.max(0.0).powf(self.beta))
+                .collect();
+            let (tau, dr) = plan_stage::<D>(&g.radius, &rates, &self.stage_cap, want);
+            self.last_stage_time = tau;
+            let steps = ds.shrink_steps.max(1) as f64;
+            self.stage_plan = dr.into_iter().map(|d| d / steps).collect();
+        }
     }
 
     /// Apply one step of the dissolution law with a per-stage cap on each grain's shrinkage.
     fn shrink(&mut self) {
+        if !self.stage_plan.is_empty() {
+            let density = self.world.material.density;
+            let g = &mut self.world.grains;
+            for k in 0..g.len() {
+                let dr = self.stage_plan[k].min(self.stage_cap[k] - self.stage_shrink[k]);
+                if dr > 0.0 {
+                    g.radius[k] -= dr;
+                    self.stage_shrink[k] += dr;
+                    g.update_mass(k, density);
+                }
+            }
+            return;
+        }
         let dt = self.world.dt;
         let (alpha, beta) = (self.alpha, self.beta);
         let density = self.world.material.density;
@@ -806,5 +856,93 @@ impl<D: Dim> Protocol<D> {
         self.removed_grains += n;
         self.events
             .push(format!("{n} grain(s) dissolved away and were removed"));
+    }
+}
+
+/// Size a stage by mass: the dissolution time τ at which shrinking every grain by
+/// min(rate·τ, cap) removes `want` (in units of ΣR^D), and those shrinkages. When even the caps
+/// remove less, τ is the time at which the last grain reaches its cap and every loaded grain
+/// shrinks by its cap; with no grain loaded (or nothing wanted) τ = 0 and nothing shrinks.
+fn plan_stage<D: Dim>(radius: &[f64], rate: &[f64], cap: &[f64], want: f64) -> (f64, Vec<f64>) {
+    let d = D::DIM as i32;
+    let shrink = |tau: f64| -> Vec<f64> {
+        (0..radius.len())
+            .map(|k| (rate[k] * tau).min(cap[k].max(0.0)).min(radius[k]))
+            .collect()
+    };
+    let removed = |dr: &[f64]| -> f64 {
+        (0..radius.len())
+            .map(|k| radius[k].powi(d) - (radius[k] - dr[k]).powi(d))
+            .sum()
+    };
+    // Beyond the longest time to reach a cap, nothing changes.
+    let t_max = (0..radius.len())
+        .filter(|&k| rate[k] > 0.0)
+        .map(|k| cap[k].max(0.0).min(radius[k]) / rate[k])
+        .fold(0.0_f64, f64::max);
+    if t_max <= 0.0 || want <= 0.0 {
+        return (0.0, vec![0.0; radius.len()]);
+    }
+    let full = shrink(t_max);
+    if removed(&full) <= want {
+        return (t_max, full);
+    }
+    // Removed mass grows monotonically with τ: bisect to a relative 1e-12.
+    let (mut lo, mut hi) = (0.0, t_max);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if removed(&shrink(mid)) < want {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 1e-12 * hi {
+            break;
+        }
+    }
+    (hi, shrink(hi))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{D2, D3};
+
+    fn removed(d: i32, r: &[f64], dr: &[f64]) -> f64 {
+        r.iter().zip(dr).map(|(&r, &x)| r.powi(d) - (r - x).powi(d)).sum()
+    }
+
+    #[test]
+    fn a_stage_sized_by_mass_removes_that_mass_in_proportion_to_the_rates() {
+        let r = [1e-3, 0.8e-3, 0.5e-3, 1.2e-3];
+        let rate = [2.0, 1.0, 0.0, 4.0];
+        let cap = [1.0; 4];
+        let m0: f64 = r.iter().map(|x: &f64| x * x).sum();
+        let (tau, dr) = plan_stage::<D2>(&r, &rate, &cap, 1e-3 * m0);
+        assert!((removed(2, &r, &dr) / (1e-3 * m0) - 1.0).abs() < 1e-9);
+        for k in 0..4 {
+            assert!((dr[k] - rate[k] * tau).abs() <= 1e-12 * dr[0], "grain {k}");
+        }
+        assert_eq!(dr[2], 0.0, "an unloaded grain does not dissolve");
+        let m03: f64 = r.iter().map(|x: &f64| x.powi(3)).sum();
+        let (_, dr3) = plan_stage::<D3>(&r, &rate, &cap, 2e-3 * m03);
+        assert!((removed(3, &r, &dr3) / (2e-3 * m03) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn capped_grains_stop_at_their_cap_and_the_others_make_up_the_mass() {
+        let r = [1e-3; 3];
+        let rate = [1.0, 1.0, 10.0];
+        let cap = [1e-5, 1e-5, 1e-6];
+        let want = removed(2, &r, &[5e-6, 5e-6, 1e-6]);
+        let (tau, dr) = plan_stage::<D2>(&r, &rate, &cap, want);
+        assert_eq!(dr[2], 1e-6, "the fast grain is held at its cap");
+        assert!((dr[0] / 5e-6 - 1.0).abs() < 1e-9 && dr[1] == dr[0] && dr[0] == tau);
+        assert!((removed(2, &r, &dr) / want - 1.0).abs() < 1e-9);
+        // More than the caps allow: every loaded grain at its cap.
+        let (_, all) = plan_stage::<D2>(&r, &rate, &cap, 1.0);
+        assert_eq!(all, cap.to_vec());
+        // Nothing loaded: nothing shrinks, and τ = 0.
+        assert_eq!(plan_stage::<D2>(&r, &[0.0; 3], &cap, want), (0.0, vec![0.0; 3]));
     }
 }

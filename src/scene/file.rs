@@ -282,6 +282,13 @@ pub struct DissolutionSpec {
     pub max_shrink_overlap: f64,
     /// Grains below this fraction of their initial radius are removed (mass counted as lost).
     pub removal_fraction: f64,
+    /// Stage size by mass: when set, every stage removes this fraction of the initial mass M0
+    /// (at the scene's α; changing α scales it in proportion). Each grain's shrinkage is
+    /// α (ΣF_N)^β τ with ΣF_N from the equilibrated state at the stage start, the stage's
+    /// dissolution time τ solved for, spread evenly over `shrink_steps` steps. Unset, each
+    /// shrink step applies the law with the current forces and Δt.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage_mass_loss: Option<f64>,
 }
 
 impl Default for DissolutionSpec {
@@ -295,6 +302,7 @@ impl Default for DissolutionSpec {
             max_shrink_fraction: 1e-4,
             max_shrink_overlap: 1.0,
             removal_fraction: 0.05,
+            stage_mass_loss: None,
         }
     }
 }

@@ -275,6 +275,9 @@ impl Scene {
             0.0,
             0.9,
         )?;
+        if let Some(m) = ds.stage_mass_loss {
+            in_range("dissolution.stage_mass_loss", m, 1e-9, 0.1)?;
+        }
         if ds.shrink_steps == 0 {
             return Err(self.err("dissolution.shrink_steps", "must be at least 1"));
         }
