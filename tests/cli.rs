@@ -148,6 +148,11 @@ fn bad_scenes_get_clear_errors() {
             "speed",
         ),
         (
+            write("stage.toml", TINY),
+            vec!["--set", "dissolution.stage_mass_loss=0.5"],
+            "dissolution.stage_mass_loss",
+        ),
+        (
             write("record.toml", TINY),
             vec!["--set", "record.strain_cells=1"],
             "strain_cells",
