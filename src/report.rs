@@ -397,6 +397,10 @@ pub struct BandSummary {
     pub thickness_grains: Option<f64>,
     /// Mass loss at which a band was first detected.
     pub first_detected_at_mass_loss: Option<f64>,
+    /// Stages whose strain field was measured (every recorded stage, and the last).
+    pub stages_measured: u64,
+    /// Of those, the stages with a band: bands that come and go show here.
+    pub stages_detected: u64,
 }
 
 /// `NAME.summary.json`.
@@ -463,6 +467,8 @@ impl Summary {
         self.steps = m.steps;
         self.wall_time_s = m.wall_time_s;
         if let Some(b) = band {
+            self.shear_band.stages_measured += 1;
+            self.shear_band.stages_detected += u64::from(b.detected);
             self.shear_band.detected = b.detected;
             self.shear_band.angle_deg = b.detected.then_some(b.angle_deg);
             self.shear_band.thickness_grains = b.detected.then_some(b.thickness_grains);

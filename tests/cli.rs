@@ -268,6 +268,19 @@ fn a_run_writes_metrics_summary_and_recording() {
         assert!(json.get(key).is_some(), "summary lacks {key}");
     }
     assert!(json["mass_loss_final"].as_f64().expect("number") >= 0.02);
+    // The band counts agree with the metrics' band column.
+    let col = header
+        .split(',')
+        .position(|h| h == "band_detected")
+        .expect("band column");
+    let with_band = rows
+        .iter()
+        .filter(|r| r.split(',').nth(col) == Some("true"))
+        .count() as u64;
+    let sb = &json["shear_band"];
+    let measured = sb["stages_measured"].as_u64().expect("stages_measured");
+    assert_eq!(sb["stages_detected"].as_u64(), Some(with_band));
+    assert!(measured >= 1 && with_band <= measured);
     assert!(out_rrd.metadata().expect("rrd written").len() > 1000);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
