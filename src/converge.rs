@@ -20,7 +20,9 @@
 //! time-step rows vary only the integrator, the step counts defined in steps
 //! (`dissolution.shrink_steps`, `protocol.growth_steps`, `protocol.max_steps`) are scaled to keep
 //! their simulated duration; `dissolution.max_stages` is raised in proportion to the number of
-//! stages a finer setting needs.
+//! stages a finer setting needs. When the scene sizes its stages by mass
+//! (`dissolution.stage_mass_loss`), α only sets the stage size, so the α rows scale
+//! `stage_mass_loss` in proportion.
 //!
 //! Each run is an independent `psdem run … --no-record --threads 1` process (`jobs` at a time),
 //! so a larger study can go through a cluster scheduler: `DIR/commands.txt` lists every command,
