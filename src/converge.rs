@@ -2365,11 +2365,24 @@ mod tests {
         };
         let (s, _) = plan_ladder(&by_mass, &Ladder::default()).expect("plan");
         let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
-        assert_eq!(value(by("reference"), "dissolution.stage_mass_loss"), "0.00025");
-        assert_eq!(value(by("alpha_x2"), "dissolution.stage_mass_loss"), "0.002");
-        assert_eq!(value(by("tol_x3"), "dissolution.stage_mass_loss"), "0.00025");
+        assert_eq!(
+            value(by("reference"), "dissolution.stage_mass_loss"),
+            "0.00025"
+        );
+        assert_eq!(
+            value(by("alpha_x2"), "dissolution.stage_mass_loss"),
+            "0.002"
+        );
+        assert_eq!(
+            value(by("tol_x3"), "dissolution.stage_mass_loss"),
+            "0.00025"
+        );
         let (plain, _) = plan_ladder(&base(false, 0.25), &Ladder::default()).expect("plan");
-        assert!(plain.iter().all(|x| !x.sets.iter().any(|k| k.contains("stage_mass_loss"))));
+        assert!(
+            plain
+                .iter()
+                .all(|x| !x.sets.iter().any(|k| k.contains("stage_mass_loss")))
+        );
     }
 
     #[test]

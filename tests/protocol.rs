@@ -198,7 +198,10 @@ fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     let mut p = Protocol::<D2>::new(small(&sets)).expect("builds");
     run_to(&mut p, Phase::Dissolving);
     assert!(
-        p.world.walls.iter().all(|w| w.present() || w.axis == D2::VERTICAL),
+        p.world
+            .walls
+            .iter()
+            .all(|w| w.present() || w.axis == D2::VERTICAL),
         "only the top wall is removed"
     );
     // The bottom wall carries the packing's weight (frictionless side walls); σv from the
@@ -209,7 +212,10 @@ fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     let (lo, hi) = p.world.bounds();
     let weight: f64 = p.world.grains.mass.iter().sum::<f64>() * 9.81;
     let carried = p.world.wall_stress(bottom) * (hi - lo).x;
-    assert!((carried / weight - 1.0).abs() < 0.01, "{carried} N vs weight {weight} N");
+    assert!(
+        (carried / weight - 1.0).abs() < 0.01,
+        "{carried} N vs weight {weight} N"
+    );
     let (sv, _) = wall_stresses(&p);
     assert!((sv / (0.5 * p.world.wall_stress(bottom)) - 1.0).abs() < 1e-12);
     let mut losses = vec![p.mass_loss()];
@@ -226,6 +232,10 @@ fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     for s in &steps[..4] {
         assert!((s / 2e-3 - 1.0).abs() < 1e-6, "stage removed {s:.3e}");
     }
-    assert!((p.mass_loss() / 0.009 - 1.0).abs() < 1e-6, "{}", p.mass_loss());
+    assert!(
+        (p.mass_loss() / 0.009 - 1.0).abs() < 1e-6,
+        "{}",
+        p.mass_loss()
+    );
     assert_eq!(p.removed_grains, 0);
 }

@@ -285,7 +285,11 @@ mod tests {
         let (delta, rstar, mstar): (f64, f64, f64) = (1e-6, 0.6e-3, 2e-5);
         let a = (rstar * delta).sqrt();
         for wall in [false, true] {
-            let (e, g) = if wall { (c.e_gw, c.g_gw) } else { (c.e_gg, c.g_gg) };
+            let (e, g) = if wall {
+                (c.e_gw, c.g_gw)
+            } else {
+                (c.e_gg, c.g_gg)
+            };
             // Approaching at 1 m/s and sliding at 1 m/s with no spring yet: the forces are the
             // dashpots' (plus the elastic normal force), Tsuji's form on Sn = 2E*a, St = 8G*a.
             let mut p = input(delta, DVec3::new(-1.0, 1e-9, 0.0), DVec3::ZERO, 1e9);
@@ -294,10 +298,16 @@ mod tests {
             let cn = c.restitution_factor * (2.0 * e * a * mstar).sqrt();
             let ct = c.restitution_factor * (8.0 * g * a * mstar).sqrt();
             let f_el = 4.0 / 3.0 * e * a * delta;
-            assert!((out.fn_ - (f_el + cn)).abs() < 1e-12 * out.fn_, "wall {wall}");
+            assert!(
+                (out.fn_ - (f_el + cn)).abs() < 1e-12 * out.fn_,
+                "wall {wall}"
+            );
             let ft = out.force_i.y;
             let expect = 1e-9 * (ct + 8.0 * g * a * c.dt);
-            assert!((ft - expect).abs() < 1e-9 * expect, "wall {wall}: {ft} vs {expect}");
+            assert!(
+                (ft - expect).abs() < 1e-9 * expect,
+                "wall {wall}: {ft} vs {expect}"
+            );
         }
     }
 

@@ -715,7 +715,10 @@ impl<D: Dim> Protocol<D> {
             .dissolution
             .stage_mass_loss
             .map_or(String::new(), |m| {
-                format!(", stages of ΔM/M0 = {:.2e}", m * self.alpha / self.alpha_scene)
+                format!(
+                    ", stages of ΔM/M0 = {:.2e}",
+                    m * self.alpha / self.alpha_scene
+                )
             });
         self.events.push(format!(
             "dissolution begins: α = {:.3e}, β = {}, HR = {:.0} %, {}{by_mass}",
@@ -909,7 +912,10 @@ mod tests {
     use crate::math::{D2, D3};
 
     fn removed(d: i32, r: &[f64], dr: &[f64]) -> f64 {
-        r.iter().zip(dr).map(|(&r, &x)| r.powi(d) - (r - x).powi(d)).sum()
+        r.iter()
+            .zip(dr)
+            .map(|(&r, &x)| r.powi(d) - (r - x).powi(d))
+            .sum()
     }
 
     #[test]
@@ -943,6 +949,9 @@ mod tests {
         let (_, all) = plan_stage::<D2>(&r, &rate, &cap, 1.0);
         assert_eq!(all, cap.to_vec());
         // Nothing loaded: nothing shrinks, and τ = 0.
-        assert_eq!(plan_stage::<D2>(&r, &[0.0; 3], &cap, want), (0.0, vec![0.0; 3]));
+        assert_eq!(
+            plan_stage::<D2>(&r, &[0.0; 3], &cap, want),
+            (0.0, vec![0.0; 3])
+        );
     }
 }
