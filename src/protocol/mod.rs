@@ -751,11 +751,7 @@ impl<D: Dim> Protocol<D> {
             };
             let left = (ds.target_mass_loss - self.mass_loss()).max(0.0);
             let want = (m * scale).min(left) * self.m0_sum;
-            let rates: Vec<f64> = g
-                .sum_fn
-                .iter()
-                .map(|&f| self.alpha * f.max(0.0).powf(self.beta))
-                .collect();
+            let rates: Vec<f64> = g.sum_fn.iter().map(|&f| self.rate(f)).collect();
             let (tau, dr) = plan_stage::<D>(&g.radius, &rates, &self.stage_cap, want);
             self.last_stage_time = tau;
             let steps = ds.shrink_steps.max(1) as f64;
@@ -765,37 +761,32 @@ impl<D: Dim> Protocol<D> {
 
     /// Apply one step of the dissolution law with a per-stage cap on each grain's shrinkage.
     fn shrink(&mut self) {
-        if !self.stage_plan.is_empty() {
-            let density = self.world.material.density;
-            let g = &mut self.world.grains;
-            for k in 0..g.len() {
-                let dr = self.stage_plan[k].min(self.stage_cap[k] - self.stage_shrink[k]);
-                if dr > 0.0 {
-                    g.radius[k] -= dr;
-                    self.stage_shrink[k] += dr;
-                    g.update_mass(k, density);
-                }
-            }
-            return;
-        }
         let dt = self.world.dt;
-        let (alpha, beta) = (self.alpha, self.beta);
+        let planned = !self.stage_plan.is_empty();
         let density = self.world.material.density;
-        let g = &mut self.world.grains;
-        for k in 0..g.len() {
-            let f = g.sum_fn[k].max(0.0);
-            let rate = if beta == 1.0 {
-                alpha * f
+        for k in 0..self.world.grains.len() {
+            let step = if planned {
+                self.stage_plan[k]
             } else {
-                alpha * f.powf(beta)
+                self.rate(self.world.grains.sum_fn[k]) * dt
             };
-            let cap = self.stage_cap[k] - self.stage_shrink[k];
-            let dr = (rate * dt).min(cap.max(0.0));
+            let dr = step.min(self.stage_cap[k] - self.stage_shrink[k]);
             if dr > 0.0 {
+                let g = &mut self.world.grains;
                 g.radius[k] -= dr;
                 self.stage_shrink[k] += dr;
                 g.update_mass(k, density);
             }
+        }
+    }
+
+    /// The law's shrink rate α (ΣF_N)^β (m/s) for a grain's normal-force sum (tension ignored).
+    fn rate(&self, sum_fn: f64) -> f64 {
+        let f = sum_fn.max(0.0);
+        if self.beta == 1.0 {
+            self.alpha * f
+        } else {
+            self.alpha * f.powf(self.beta)
         }
     }
 
