@@ -10,6 +10,10 @@ use anyhow::{Context, Result};
 
 use crate::math::{D2, D3, Dim};
 use crate::scene::{Scene, build_world, read_csv};
+use crate::world::World;
+
+/// Steps per call of [`World::steps`]: the protocol's equilibration chunk.
+const CHUNK: u64 = crate::protocol::CHECK_EVERY;
 
 /// Benchmark settings.
 #[derive(Clone, Debug)]
@@ -74,14 +78,19 @@ fn bench_dim<D: Dim>(
 ) -> Result<BenchResult> {
     let mut world = build_world::<D>(scene, rows)?;
     world.parallel = opts.threads > 1;
-    for _ in 0..opts.relax {
-        world.step();
-    }
+    // In chunks of at most `CHUNK` steps, as the protocol's equilibration runs them.
+    let run = |world: &mut World<D>, n: u64| {
+        let mut left = n;
+        while left > 0 {
+            let k = left.min(CHUNK);
+            world.steps(k);
+            left -= k;
+        }
+    };
+    run(&mut world, opts.relax);
     let (times0, rebuilds0) = (world.times, world.rebuilds);
     let start = Instant::now();
-    for _ in 0..opts.steps {
-        world.step();
-    }
+    run(&mut world, opts.steps);
     let seconds = start.elapsed().as_secs_f64();
     let t = world.times;
     let n = world.grains.len();

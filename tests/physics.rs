@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use psdem::math::{D2, D3, Dim, VectorOps};
 use psdem::scene::{Scene, build_world};
-use psdem::world::World;
+use psdem::world::{Side, WallMode, World};
 
 /// A scene with an explicit grain list, no gravity, walls as given, a free run.
 fn scene(dim: u8, law: &str, damping: &str, friction: f64, grains: &str, extra: &str) -> Scene {
@@ -376,6 +376,12 @@ fn energy_is_conserved_without_damping_or_friction() {
 
 /// State after `steps` steps of a dense, frictional, damped box on `threads` threads.
 fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
+    state_in_chunks::<D>(threads, steps, &[1], false)
+}
+
+/// As [`state_after`], the steps taken by `World::steps` in chunks cycling through `chunks`,
+/// with the top wall a servo wall at 10 kPa when `servo`.
+fn state_in_chunks<D: Dim>(threads: usize, steps: usize, chunks: &[u64], servo: bool) -> Vec<u64> {
     let dim = D::DIM as u8;
     let (size, law) = if dim == 2 {
         ("[0.06, 0.06]", "{ style = \"linear\", kn = 1e8, ks = 1e8 }")
@@ -396,8 +402,25 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
     pool.install(|| {
         let mut w = world::<D>(&s);
         w.parallel = threads > 1;
-        for _ in 0..steps {
-            w.step();
+        if servo {
+            for wall in &mut w.walls {
+                if wall.axis == D::VERTICAL && wall.side == Side::Upper {
+                    wall.mode = WallMode::Servo { stress: 1e4 };
+                }
+            }
+        }
+        let mut done = 0;
+        for &k in chunks.iter().cycle() {
+            let k = k.min((steps - done) as u64);
+            if k == 0 {
+                break;
+            }
+            if k == 1 {
+                w.step();
+            } else {
+                w.steps(k);
+            }
+            done += k as usize;
         }
         let g = &w.grains;
         let mut out = Vec::new();
@@ -406,8 +429,34 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
             out.extend(D::to_xyz(g.vel[k]).map(f64::to_bits));
             out.extend(D::ang_to_xyz(g.omega[k]).map(f64::to_bits));
         }
+        out.extend(w.walls.iter().map(|wall| wall.position.to_bits()));
         out
     })
+}
+
+#[test]
+fn steps_in_chunks_give_the_bits_of_single_steps() {
+    // The fused pass (closing kick of one step, opening kick and drift of the next) must not
+    // change a bit, with local damping, a servo wall, one or two threads.
+    for servo in [false, true] {
+        let a = state_in_chunks::<D2>(1, 700, &[1], servo);
+        let b = state_in_chunks::<D2>(1, 700, &[7, 50, 1, 93], servo);
+        assert!(
+            a == b,
+            "2D (servo {servo}): chunked steps differ from single steps"
+        );
+        let c = state_in_chunks::<D2>(2, 700, &[50], servo);
+        assert!(
+            a == c,
+            "2D (servo {servo}): chunked steps on 2 threads differ"
+        );
+        let a = state_in_chunks::<D3>(1, 300, &[1], servo);
+        let b = state_in_chunks::<D3>(2, 300, &[13, 50], servo);
+        assert!(
+            a == b,
+            "3D (servo {servo}): chunked steps differ from single steps"
+        );
+    }
 }
 
 #[test]

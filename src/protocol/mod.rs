@@ -80,7 +80,7 @@ pub enum Progress {
 pub const RELEASE_STRESS: f64 = 0.02;
 
 /// How often (in steps) the equilibrium criteria are checked.
-const CHECK_EVERY: u64 = 50;
+pub const CHECK_EVERY: u64 = 50;
 
 /// The protocol driving a world.
 #[derive(Clone, Debug)]
@@ -325,8 +325,14 @@ impl<D: Dim> Protocol<D> {
 
     /// Run at most `budget` steps; return early when a phase or a stage ends.
     pub fn advance(&mut self, budget: u64) -> Progress {
+        let start = self.world.steps;
+        // Every tick but a finished one takes at least one step, so `budget` ticks suffice.
         for _ in 0..budget {
-            let p = self.tick();
+            let left = budget.saturating_sub(self.world.steps - start);
+            if left == 0 {
+                break;
+            }
+            let p = self.tick(left);
             if p != Progress::Running {
                 return p;
             }
@@ -334,8 +340,26 @@ impl<D: Dim> Protocol<D> {
         Progress::Running
     }
 
-    /// One step of the protocol.
-    fn tick(&mut self) -> Progress {
+    /// Steps an equilibration phase may take in one go (at most `left`): up to the next health
+    /// check, the next equilibrium check or the phase's step cap `cap`, whichever comes first.
+    /// Nothing is looked at in between, so the result is the same as one step per tick, and
+    /// [`World::steps`] runs the chunk with one pass over the grains fewer per step.
+    fn chunk(&self, left: u64, cap: u64) -> u64 {
+        let to_health = CHECK_EVERY - self.world.steps % CHECK_EVERY;
+        let to_check = CHECK_EVERY - self.phase_steps % CHECK_EVERY;
+        let to_cap = cap.saturating_sub(self.phase_steps).max(1);
+        left.min(to_health).min(to_check).min(to_cap).max(1)
+    }
+
+    /// Take the next chunk of an equilibration phase (see [`Self::chunk`]).
+    fn equilibrate(&mut self, left: u64, cap: u64) {
+        let k = self.chunk(left, cap);
+        self.world.steps(k);
+        self.phase_steps += k;
+    }
+
+    /// One tick of the protocol: one step, or in an equilibration phase up to `left` steps.
+    fn tick(&mut self, left: u64) -> Progress {
         if self.world.steps % CHECK_EVERY == 0 && self.phase != Phase::Done {
             if let Err(e) = self.world.check_health(self.energy_bound) {
                 let hint = if self.phase == Phase::Forming
@@ -399,8 +423,7 @@ impl<D: Dim> Protocol<D> {
                 Progress::Running
             }
             Phase::Settling => {
-                self.world.step();
-                self.phase_steps += 1;
+                self.equilibrate(left, pp.max_steps);
                 if !self.released {
                     // Done when the packing has followed the wall: the servo wall(s) back at
                     // the release stress (not merely out of contact) and in equilibrium.
@@ -426,8 +449,7 @@ impl<D: Dim> Protocol<D> {
                 Progress::Running
             }
             Phase::Compacting => {
-                self.world.step();
-                self.phase_steps += 1;
+                self.equilibrate(left, pp.max_steps);
                 let done = self.phase_steps % CHECK_EVERY == 0
                     && self.stress_reached(&pp)
                     && self.balanced();
@@ -445,8 +467,7 @@ impl<D: Dim> Protocol<D> {
                 Progress::Running
             }
             Phase::Unloading => {
-                self.world.step();
-                self.phase_steps += 1;
+                self.equilibrate(left, pp.max_steps);
                 let relaxed = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
                 if relaxed || self.phase_steps >= pp.max_steps {
                     self.note_cap("unloading", relaxed);
@@ -455,7 +476,7 @@ impl<D: Dim> Protocol<D> {
                 }
                 Progress::Running
             }
-            Phase::Dissolving => self.tick_dissolving(&pp),
+            Phase::Dissolving => self.tick_dissolving(&pp, left),
         }
     }
 
@@ -790,15 +811,14 @@ impl<D: Dim> Protocol<D> {
         }
     }
 
-    fn tick_dissolving(&mut self, pp: &PaperProtocol) -> Progress {
+    fn tick_dissolving(&mut self, pp: &PaperProtocol, left: u64) -> Progress {
         if self.shrink_left > 0 {
             self.shrink();
             self.shrink_left -= 1;
             self.world.step();
             return Progress::Running;
         }
-        self.world.step();
-        self.phase_steps += 1;
+        self.equilibrate(left, pp.max_steps);
         let balanced = self.phase_steps % CHECK_EVERY == 0 && self.balanced();
         if !(balanced || self.phase_steps >= pp.max_steps) {
             return Progress::Running;

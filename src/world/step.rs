@@ -7,9 +7,12 @@
 //!    batches of 8 pairs: first their geometry, so that the square roots of several pairs
 //!    overlap, then their forces), then its grain–wall contacts (ΣF_N per grain and each
 //!    wall's force and stiffness are gathered here);
-//! 4. **gather + kick**, grain by grain: the pairs that cross blocks, then
-//!    v += ½Δt (F + F_damp)/m;
-//! 5. **servo**: servo walls set their next velocity from the stress they measured.
+//! 4. **servo**: servo walls set their next velocity from the stress they measured;
+//! 5. **gather + kick**, grain by grain: the pairs that cross blocks, then
+//!    v += ½Δt (F + F_damp)/m.
+//!
+//! [`World::steps`] runs stage 5 of one step and stage 1 of the next as one pass over the grains
+//! (same numbers, one pass fewer).
 //!
 //! With several threads, the grains are cut into one share of whole blocks per thread and each
 //! stage runs the shares in parallel; which thread computes a block never changes its numbers,
@@ -71,24 +74,43 @@ pub const SERVO_SOFT_FLOOR: f64 = 3e-3;
 impl<D: Dim> World<D> {
     /// Advance one time step. See the module documentation for the order of the stages.
     pub fn step(&mut self) {
+        self.steps(1);
+    }
+
+    /// Advance `n` time steps. The numbers are those of `n` calls of [`Self::step`], bit for
+    /// bit; the closing half kick of each step and the opening half kick and drift of the next
+    /// go in one pass over the grains (stage 4 of one step and stage 1 of the next share the
+    /// same forces), which saves a pass over the grain arrays per step. The servo (stage 5)
+    /// reads only the walls and the positions, so it runs before that pass.
+    pub fn steps(&mut self, n: u64) {
+        if n == 0 {
+            return;
+        }
         let t0 = Instant::now();
-        let moved = self.kick_drift();
-        let t1 = Instant::now();
-        self.update_neighbours(moved);
-        let t2 = Instant::now();
-        let c = LawConsts::new(&self.material, self.dt);
-        self.pair_forces(&c);
-        let t3 = Instant::now();
-        self.gather_and_kick();
-        let t4 = Instant::now();
-        self.servo();
-        self.time += self.dt;
-        self.steps += 1;
-        let t5 = Instant::now();
-        self.times.integrate += (t1 - t0).as_secs_f64() + (t4 - t3).as_secs_f64();
-        self.times.neighbours += (t2 - t1).as_secs_f64();
-        self.times.contacts += (t3 - t2).as_secs_f64();
-        self.times.walls += (t5 - t4).as_secs_f64();
+        let mut moved = self.kick_drift();
+        self.times.integrate += t0.elapsed().as_secs_f64();
+        for s in 0..n {
+            let t1 = Instant::now();
+            self.update_neighbours(moved);
+            let t2 = Instant::now();
+            let c = LawConsts::new(&self.material, self.dt);
+            self.pair_forces(&c, false);
+            let t3 = Instant::now();
+            self.servo();
+            self.time += self.dt;
+            self.steps += 1;
+            let t4 = Instant::now();
+            if s + 1 < n {
+                moved = self.gather_kick_drift();
+            } else {
+                self.gather_and_kick();
+            }
+            let t5 = Instant::now();
+            self.times.integrate += (t5 - t4).as_secs_f64();
+            self.times.neighbours += (t2 - t1).as_secs_f64();
+            self.times.contacts += (t3 - t2).as_secs_f64();
+            self.times.walls += (t4 - t3).as_secs_f64();
+        }
     }
 
     /// Compute forces for the current state without moving anything (after building a world,
@@ -96,8 +118,8 @@ impl<D: Dim> World<D> {
     pub fn refresh_forces(&mut self) {
         self.update_neighbours(f64::INFINITY);
         let c = LawConsts::new(&self.material, self.dt);
-        self.pair_forces(&c);
-        self.gather::<false, false>();
+        self.pair_forces(&c, true);
+        self.gather_pass::<true, false, false, false>();
     }
 
     fn use_threads(&self) -> bool {
@@ -120,65 +142,25 @@ impl<D: Dim> World<D> {
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
     fn kick_drift(&mut self) -> f64 {
         if self.material.damping.local > 0.0 {
-            self.kick_drift_impl::<true>()
+            self.gather_pass::<false, false, true, true>()
         } else {
-            self.kick_drift_impl::<false>()
+            self.gather_pass::<false, false, false, true>()
         }
     }
 
-    fn kick_drift_impl<const DAMP: bool>(&mut self) -> f64 {
-        let (h, dt) = (0.5 * self.dt, self.dt);
-        let c = self.material.damping.local;
-        let team = self.team();
-        let g = &mut self.grains;
-        let moved = if g.len() == self.build_pos.len() {
-            let (force, torque, im, ii, radius) =
-                (&g.force, &g.torque, &g.inv_mass, &g.inv_inertia, &g.radius);
-            let (bp, br) = (&self.build_pos, &self.build_radius);
-            // Returns (squared displacement, growth) since the build.
-            let one = |k: usize,
-                       x: &mut D::Vector,
-                       v: &mut D::Vector,
-                       w: &mut D::Angular|
-             -> (f64, f64) {
-                let (f, t) = (force[k], torque[k]);
-                if DAMP {
-                    *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
-                    *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
-                } else {
-                    *v += f * (im[k] * h);
-                    *w += t * (ii[k] * h);
-                }
-                *x += *v * dt;
-                ((*x - bp[k]).length_squared(), radius[k] - br[k])
-            };
-            let max2 = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1.max(b.1));
-            let bounds = shares(size_of(&team), g.len(), self.pairs.block);
-            let parts: Vec<_> = split_mut(&mut g.pos, &bounds)
-                .into_iter()
-                .zip(split_mut(&mut g.vel, &bounds))
-                .zip(split_mut(&mut g.omega, &bounds))
-                .zip(bounds.iter().copied())
-                .map(|(((x, v), w), off)| Mutex::new(Some((off, x, v, w))))
-                .collect();
-            let (d2, grow) = on_each_thread(team.as_deref(), |t| {
-                let Some((off, x, v, w)) = take_share(&parts, t) else {
-                    return (0.0, 0.0);
-                };
-                let mut acc = (0.0, 0.0);
-                for (q, ((x, v), w)) in x.iter_mut().zip(v.iter_mut()).zip(w.iter_mut()).enumerate()
-                {
-                    acc = max2(acc, one(off + q, x, v, w));
-                }
-                acc
-            })
-            .into_iter()
-            .fold((0.0, 0.0), max2);
-            // max_k(|dx_k| + growth_k) ≤ max|dx| + max growth: a safe bound.
-            d2.sqrt() + grow.max(0.0)
+    /// Stage 4 of this step and stage 1 of the next in one pass (see [`Self::steps`]).
+    fn gather_kick_drift(&mut self) -> f64 {
+        if self.material.damping.local > 0.0 {
+            self.gather_pass::<true, true, true, true>()
         } else {
-            f64::INFINITY
-        };
+            self.gather_pass::<true, true, false, true>()
+        }
+    }
+
+    /// Moving and servo walls advance one step; returns how close a grain and a wall, or two
+    /// grains, may have come since the last build, given the grains' largest `moved`.
+    fn move_walls(&mut self, moved: f64) -> f64 {
+        let dt = self.dt;
         let mut wall_moved: f64 = 0.0;
         for (w, wall) in self.walls.iter_mut().enumerate() {
             if matches!(wall.mode, WallMode::Moving { .. } | WallMode::Servo { .. }) {
@@ -229,11 +211,14 @@ impl<D: Dim> World<D> {
     /// Grain–grain forces, with the law fixed at compile time: blocks of grains in parallel, then
     /// the cross-block pairs (see `neighbours.rs`); the same additions in the same order on any
     /// number of threads.
-    fn pair_forces(&mut self, c: &LawConsts) {
+    ///
+    /// With `init` each grain's force starts from its weight and its torque and ΣF_N from zero;
+    /// without, they must already be so (a drift pass of [`Self::gather_pass`] leaves them so).
+    fn pair_forces(&mut self, c: &LawConsts, init: bool) {
         if c.hertz {
-            self.pair_forces_blocked::<true>(c)
+            self.pair_forces_blocked::<true>(c, init)
         } else {
-            self.pair_forces_blocked::<false>(c)
+            self.pair_forces_blocked::<false>(c, init)
         }
     }
 
@@ -342,7 +327,7 @@ impl<D: Dim> World<D> {
         );
     }
 
-    fn pair_forces_blocked<const HERTZ: bool>(&mut self, c: &LawConsts) {
+    fn pair_forces_blocked<const HERTZ: bool>(&mut self, c: &LawConsts, init: bool) {
         let team = self.team();
         let grav = self.gravity;
         let bsz = self.pairs.block.max(1);
@@ -443,12 +428,14 @@ impl<D: Dim> World<D> {
             } = task;
             let base = b * bsz;
             let end = base + f_b.len();
-            // Each grain's force starts from its weight.
-            for (q, f) in f_b.iter_mut().enumerate() {
-                *f = grav * view.mass[base + q];
+            // Each grain's force starts from its weight (done by the drift pass unless `init`).
+            if init {
+                for (q, f) in f_b.iter_mut().enumerate() {
+                    *f = grav * view.mass[base + q];
+                }
+                t_b.fill(D::Angular::ZERO);
+                s_b.fill(0.0);
             }
-            t_b.fill(D::Angular::ZERO);
-            s_b.fill(0.0);
             let p0 = bs[b] as usize;
             // Pairs go in batches: first the geometry of the whole batch (independent
             // straight-line work, whose square roots overlap), then the forces of those that
@@ -578,11 +565,17 @@ impl<D: Dim> World<D> {
         }
     }
 
-    /// Finish the forces: add each grain's cross-block pairs (in pair order, see
-    /// `neighbours.rs`), then, with `KICK`, apply the closing half kick v += ½Δt (F + F_damp)/m
-    /// in the same pass.
-    fn gather<const KICK: bool, const DAMP: bool>(&mut self) {
-        let h = 0.5 * self.dt;
+    /// The per-grain pass, in up to three parts, each optional: with `GATHER`, add each
+    /// grain's cross-block pairs (in pair order, see `neighbours.rs`) and, with `KICK`, apply
+    /// the closing half kick v += ½Δt (F + F_damp)/m; with `DRIFT`, the opening half kick of the
+    /// next step and the drift x += Δt v, after which the force is reset to the weight and the
+    /// torque and ΣF_N to zero, ready for the next step's contacts (so that the force loop need
+    /// not make a pass of its own for it). With `DRIFT` it moves the walls too and returns what
+    /// [`Self::move_walls`] returns (infinite when the neighbour list must be rebuilt anyway).
+    fn gather_pass<const GATHER: bool, const KICK: bool, const DAMP: bool, const DRIFT: bool>(
+        &mut self,
+    ) -> f64 {
+        let (h, dt) = (0.5 * self.dt, self.dt);
         let c = self.material.damping.local;
         let team = self.team();
         let g = &mut self.grains;
@@ -595,63 +588,90 @@ impl<D: Dim> World<D> {
             &pl.cross,
         );
         let (radius, im, ii) = (&g.radius, &g.inv_mass, &g.inv_inertia);
-        let one = |k: usize,
-                   f: &mut D::Vector,
-                   t: &mut D::Angular,
-                   s: &mut f64,
-                   v: &mut D::Vector,
-                   w: &mut D::Angular| {
-            for &p in &cp[cs[k] as usize..cs[k + 1] as usize] {
-                let p = p as usize;
-                if pfn[p].is_nan() {
-                    continue;
-                }
-                *f -= pforce[p];
-                *t += pcross[p] * radius[k];
-                *s += pfn[p].max(0.0);
-            }
-            if KICK {
-                let (f, t) = (*f, *t);
-                if DAMP {
-                    *v += (f - f.abs_signed_by(*v) * c) * (im[k] * h);
-                    *w += (t - t.abs_signed_by(*w) * c) * (ii[k] * h);
-                } else {
-                    *v += f * (im[k] * h);
-                    *w += t * (ii[k] * h);
-                }
-            }
+        // Displacements count only against a list built for these grains (after removals the
+        // list is rebuilt whatever the displacement).
+        let (bp, br) = (&self.build_pos, &self.build_radius);
+        let tracked = DRIFT && bp.len() == g.len();
+        let k = PassConsts {
+            h,
+            dt,
+            damping: c,
+            grav: self.gravity,
+            tracked,
         };
         let bounds = shares(size_of(&team), g.len(), pl.block);
         let parts: Vec<_> = split_mut(&mut g.force, &bounds)
             .into_iter()
             .zip(split_mut(&mut g.torque, &bounds))
             .zip(split_mut(&mut g.sum_fn, &bounds))
+            .zip(split_mut(&mut g.pos, &bounds))
             .zip(split_mut(&mut g.vel, &bounds))
             .zip(split_mut(&mut g.omega, &bounds))
             .zip(bounds.iter().copied())
-            .map(|(((((f, t), s), v), w), off)| Mutex::new(Some((off, f, t, s, v, w))))
+            .map(|((((((f, t), s), x), v), w), off)| {
+                Mutex::new(Some(ShareMut {
+                    off,
+                    f,
+                    t,
+                    s,
+                    x,
+                    v,
+                    w,
+                }))
+            })
             .collect();
-        on_each_thread(team.as_deref(), |th| {
-            let Some((off, f, t, s, v, w)) = take_share(&parts, th) else {
-                return;
+        let mass = &g.mass;
+        let cross = CrossPairs {
+            cp,
+            pfn,
+            pforce,
+            pcross,
+        };
+        let (d2, grow) = on_each_thread(team.as_deref(), |th| {
+            let Some(m) = take_share(&parts, th) else {
+                return (0.0, 0.0);
             };
-            let it = f
-                .iter_mut()
-                .zip(t.iter_mut())
-                .zip(s.iter_mut())
-                .zip(v.iter_mut().zip(w.iter_mut()));
-            for (q, (((f, t), s), (v, w))) in it.enumerate() {
-                one(off + q, f, t, s, v, w);
-            }
-        });
+            let r = m.off..m.off + m.f.len();
+            let built = if tracked {
+                (&bp[r.clone()], &br[r.clone()])
+            } else {
+                (&bp[..0], &br[..0])
+            };
+            let grains = ShareRead {
+                im: &im[r.clone()],
+                ii: &ii[r.clone()],
+                mass: &mass[r.clone()],
+                radius: &radius[r.clone()],
+                bp: built.0,
+                br: built.1,
+                cs: if GATHER {
+                    &cs[r.start..r.end + 1]
+                } else {
+                    &cs[..0]
+                },
+            };
+            grain_pass::<D, GATHER, KICK, DAMP, DRIFT>(m, &grains, &cross, &k)
+        })
+        .into_iter()
+        .fold((0.0, 0.0), max2);
+        if !DRIFT {
+            return 0.0;
+        }
+        // max_k(|dx_k| + growth_k) ≤ max|dx| + max growth: a safe bound.
+        let moved = if tracked {
+            d2.sqrt() + grow.max(0.0)
+        } else {
+            f64::INFINITY
+        };
+        self.move_walls(moved)
     }
 
-    /// The cross-block pairs and the closing half kick (see [`Self::gather`]).
+    /// The cross-block pairs and the closing half kick (see [`Self::gather_pass`]).
     fn gather_and_kick(&mut self) {
         if self.material.damping.local > 0.0 {
-            self.gather::<true, true>()
+            self.gather_pass::<true, true, true, false>();
         } else {
-            self.gather::<true, false>()
+            self.gather_pass::<true, true, false, false>();
         }
     }
 
@@ -752,6 +772,144 @@ impl<D: Dim> World<D> {
         }
         e
     }
+}
+
+/// The per-grain pass's constants (see [`World::gather_pass`]).
+struct PassConsts<D: Dim> {
+    h: f64,
+    dt: f64,
+    damping: f64,
+    grav: D::Vector,
+    tracked: bool,
+}
+
+/// One thread's share of the grain arrays the per-grain pass writes; `off` is its first grain.
+struct ShareMut<'a, D: Dim> {
+    off: usize,
+    f: &'a mut [D::Vector],
+    t: &'a mut [D::Angular],
+    s: &'a mut [f64],
+    x: &'a mut [D::Vector],
+    v: &'a mut [D::Vector],
+    w: &'a mut [D::Angular],
+}
+
+/// The same share of the arrays the per-grain pass reads (`bp`, `br` empty when untracked;
+/// `cs`, with the gather, has one more entry than the share has grains).
+struct ShareRead<'a, D: Dim> {
+    im: &'a [f64],
+    ii: &'a [f64],
+    mass: &'a [f64],
+    radius: &'a [f64],
+    bp: &'a [D::Vector],
+    br: &'a [f64],
+    cs: &'a [u32],
+}
+
+/// The cross-block pairs (all of them; see `neighbours.rs`).
+struct CrossPairs<'a, D: Dim> {
+    cp: &'a [u32],
+    pfn: &'a [f64],
+    pforce: &'a [D::Vector],
+    pcross: &'a [D::Angular],
+}
+
+/// Larger of each component. A bare compare-and-select (one `maxsd`): `f64::max`'s NaN
+/// handling would add three instructions to the loop-carried chain of every grain. A NaN is
+/// skipped either way (the health check reports it).
+#[inline(always)]
+fn max2(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    (
+        if b.0 > a.0 { b.0 } else { a.0 },
+        if b.1 > a.1 { b.1 } else { a.1 },
+    )
+}
+
+/// The per-grain pass over one share (see [`World::gather_pass`]); returns the largest
+/// (squared displacement, growth) since the build when tracked. A function of its own, with
+/// every array a slice of the share, so that the compiler keeps the slices in registers and
+/// drops the bounds checks.
+#[inline(never)]
+fn grain_pass<D: Dim, const GATHER: bool, const KICK: bool, const DAMP: bool, const DRIFT: bool>(
+    m: ShareMut<'_, D>,
+    g: &ShareRead<'_, D>,
+    x: &CrossPairs<'_, D>,
+    k: &PassConsts<D>,
+) -> (f64, f64) {
+    let ShareMut {
+        off: _,
+        f,
+        t,
+        s,
+        x: pos,
+        v,
+        w,
+    } = m;
+    let n = f.len();
+    let (f, t, s, pos, v, w) = (
+        &mut f[..n],
+        &mut t[..n],
+        &mut s[..n],
+        &mut pos[..n],
+        &mut v[..n],
+        &mut w[..n],
+    );
+    let (im, ii, mass, radius) = (&g.im[..n], &g.ii[..n], &g.mass[..n], &g.radius[..n]);
+    let cs = if GATHER { &g.cs[..n + 1] } else { g.cs };
+    let tracked = DRIFT && k.tracked && g.bp.len() >= n && g.br.len() >= n;
+    let (h, dt, c, grav) = (k.h, k.dt, k.damping, k.grav);
+    let kick = |q: usize, f: D::Vector, t: D::Angular, v: &mut D::Vector, w: &mut D::Angular| {
+        if DAMP {
+            *v += (f - f.abs_signed_by(*v) * c) * (im[q] * h);
+            *w += (t - t.abs_signed_by(*w) * c) * (ii[q] * h);
+        } else {
+            *v += f * (im[q] * h);
+            *w += t * (ii[q] * h);
+        }
+    };
+    let mut acc = (0.0, 0.0);
+    for q in 0..n {
+        // Each grain's values in locals: one load and one store per array.
+        let (mut fq, mut tq) = (f[q], t[q]);
+        if GATHER {
+            let (c0, c1) = (cs[q] as usize, cs[q + 1] as usize);
+            if c0 < c1 {
+                let mut sq = s[q];
+                for &p in &x.cp[c0..c1] {
+                    let p = p as usize;
+                    if x.pfn[p].is_nan() {
+                        continue;
+                    }
+                    fq -= x.pforce[p];
+                    tq += x.pcross[p] * radius[q];
+                    sq += x.pfn[p].max(0.0);
+                }
+                f[q] = fq;
+                t[q] = tq;
+                s[q] = sq;
+            }
+        }
+        let (mut vq, mut wq) = (v[q], w[q]);
+        if KICK {
+            kick(q, fq, tq, &mut vq, &mut wq);
+        }
+        if DRIFT {
+            kick(q, fq, tq, &mut vq, &mut wq);
+            let xq = pos[q] + vq * dt;
+            pos[q] = xq;
+            f[q] = grav * mass[q];
+            t[q] = D::Angular::ZERO;
+            s[q] = 0.0;
+            if tracked {
+                acc = max2(acc, ((xq - g.bp[q]).length_squared(), radius[q] - g.br[q]));
+            }
+        }
+        if KICK || DRIFT {
+            v[q] = vq;
+            w[q] = wq;
+        }
+    }
+    acc
 }
 
 /// Grain boundaries of each of `threads` shares of `n` grains: whole blocks of `block` grains,
