@@ -3,10 +3,10 @@
 //! 1. **kick + drift**: v += ½Δt (F + F_damp)/m, x += Δt v (rotations likewise); moving and
 //!    servo walls advance; the largest displacement since the last neighbour build is tracked;
 //! 2. **neighbours**: rebuild the Verlet list when a grain may have crossed half the skin;
-//! 3. **forces**, block by block: each grain's weight, the block's grain–grain contacts (in
-//!    batches of 8 pairs: first their geometry, so that the square roots of several pairs
-//!    overlap, then their forces), then its grain–wall contacts (ΣF_N per grain and each
-//!    wall's force and stiffness are gathered here);
+//! 3. **forces**, block by block, starting from each grain's weight: the block's grain–grain
+//!    contacts (in windows of 16 pairs: which may touch, then their geometry, so that the
+//!    square roots of several pairs overlap, then their forces), then its grain–wall contacts
+//!    (ΣF_N per grain and each wall's force and stiffness are gathered here);
 //! 4. **servo**: servo walls set their next velocity from the stress they measured;
 //! 5. **gather + kick**, grain by grain: the pairs that cross blocks, then
 //!    v += ½Δt (F + F_damp)/m.
@@ -437,36 +437,61 @@ impl<D: Dim> World<D> {
                 s_b.fill(0.0);
             }
             let p0 = bs[b] as usize;
-            // Pairs go in batches: first the geometry of the whole batch (independent
-            // straight-line work, whose square roots overlap), then the forces of those that
-            // touch, in pair order.
-            const BATCH: usize = 8;
+            // Pairs go in windows of `WINDOW`, in three passes, none with a branch that depends
+            // on the data until the forces:
+            // 1. which pairs may touch (d² < (Rᵢ+Rⱼ)², a margin above rounding): their indices
+            //    and springs are kept in a short list; every pair's spring and normal force
+            //    are cleared, as is right for those apart;
+            // 2. the geometry of the listed pairs (straight-line work, whose square roots and
+            //    divisions overlap; pairs apart, 40 % of a Verlet list, cost none);
+            // 3. the forces of those that touch (δ > 0, the exact test), in pair order, so the
+            //    same additions in the same order as one pair at a time.
+            const WINDOW: usize = 16;
             let np = ft_b.len();
             let mut k0 = 0;
+            // Filled anew by every window (only the first `nt` entries are read); set up
+            // once here, so that no window pays for clearing them.
+            let mut geo = [(D::Vector::ZERO, 0.0f64, 0.0f64); WINDOW];
+            let mut near = [0usize; WINDOW];
+            let mut old_ft = [D::Vector::ZERO; WINDOW];
             while k0 < np {
-                let m = BATCH.min(np - k0);
-                let mut geo = [(D::Vector::ZERO, 0.0f64, 0.0f64); BATCH];
-                for (q, g) in geo.iter_mut().enumerate().take(m) {
-                    let p = p0 + k0 + q;
+                let m = WINDOW.min(np - k0);
+                let mut nt = 0;
+                for q in 0..m {
+                    let k = k0 + q;
+                    let p = p0 + k;
                     // SAFETY: pair indices are valid slots (check_pair_indices after every
-                    // build); p < pi.len() as k0 + q < np.
+                    // build); p < pi.len() as k < np.
+                    let close = unsafe {
+                        let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
+                        let dx: D::Vector = *view.pos.get_unchecked(j) - *view.pos.get_unchecked(i);
+                        let rs = *view.radius.get_unchecked(i) + *view.radius.get_unchecked(j);
+                        dx.length_squared() < rs * rs * (1.0 + 1e-9)
+                    };
+                    near[nt] = k;
+                    old_ft[nt] = ft_b[k];
+                    nt += close as usize;
+                    ft_b[k] = D::Vector::ZERO;
+                    fn_b[k] = f64::NAN;
+                }
+                for (g, &k) in geo.iter_mut().zip(&near).take(nt) {
+                    let p = p0 + k;
+                    // SAFETY: as above.
                     *g = unsafe {
                         let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
                         Self::pair_geometry::<HERTZ>(&view, i, j)
                     };
                 }
-                for (q, &(n, delta, a)) in geo.iter().enumerate().take(m) {
-                    let k = k0 + q;
+                for t in 0..nt {
+                    let (k, (n, delta, a)) = (near[t], geo[t]);
                     let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
                     // `delta > 0` is false for NaN (coincident centres): not a contact.
                     if !(delta > 0.0) {
-                        ft_b[k] = D::Vector::ZERO;
-                        fn_b[k] = f64::NAN;
                         continue;
                     }
                     // SAFETY: as above.
                     let out = unsafe {
-                        Self::pair_contact::<HERTZ>(c, &view, i, j, n, delta, a, ft_b[k])
+                        Self::pair_contact::<HERTZ>(c, &view, i, j, n, delta, a, old_ft[t])
                     };
                     let fpos = out.fn_.max(0.0);
                     // SAFETY: i lies in this block (block_start), so i − base < f_b.len();
