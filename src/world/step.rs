@@ -141,19 +141,25 @@ impl<D: Dim> World<D> {
 
     /// Half kick then drift; returns the largest (displacement + growth) since the last build.
     fn kick_drift(&mut self) -> f64 {
-        if self.material.damping.local > 0.0 {
-            self.gather_pass::<false, false, true, true>()
-        } else {
-            self.gather_pass::<false, false, false, true>()
-        }
+        self.pass::<false, false, true>()
     }
 
-    /// Stage 4 of this step and stage 1 of the next in one pass (see [`Self::steps`]).
+    /// Stage 5 of this step and stage 1 of the next in one pass (see [`Self::steps`]).
     fn gather_kick_drift(&mut self) -> f64 {
+        self.pass::<true, true, true>()
+    }
+
+    /// The cross-block pairs and the closing half kick (stage 5).
+    fn gather_and_kick(&mut self) {
+        self.pass::<true, true, false>();
+    }
+
+    /// [`Self::gather_pass`] with local damping on or off as the material has it.
+    fn pass<const GATHER: bool, const KICK: bool, const DRIFT: bool>(&mut self) -> f64 {
         if self.material.damping.local > 0.0 {
-            self.gather_pass::<true, true, true, true>()
+            self.gather_pass::<GATHER, KICK, true, DRIFT>()
         } else {
-            self.gather_pass::<true, true, false, true>()
+            self.gather_pass::<GATHER, KICK, false, DRIFT>()
         }
     }
 
@@ -689,15 +695,6 @@ impl<D: Dim> World<D> {
             f64::INFINITY
         };
         self.move_walls(moved)
-    }
-
-    /// The cross-block pairs and the closing half kick (see [`Self::gather_pass`]).
-    fn gather_and_kick(&mut self) {
-        if self.material.damping.local > 0.0 {
-            self.gather_pass::<true, true, true, false>();
-        } else {
-            self.gather_pass::<true, true, false, false>();
-        }
     }
 
     /// Servo walls (REFERENCE §4): v = a A (σ_target − σ) / (k_sum Δt) towards the grains,
