@@ -263,9 +263,12 @@ impl<D: Dim> StageReport<D> {
         } else {
             0.0
         };
-        let (strain, band) = if wants.strain && p.ref_pos.len() == n && n > 0 {
-            let grid = measure::strain_field::<D>(
-                &p.ref_pos,
+        let reference = p.strain_reference();
+        let (strain, band) = if wants.strain && reference.len() == n && n > 0 {
+            // 3D: bands are planes, found as traces that agree across parallel slices; the
+            // recording shows the first slice, the x–z mid-plane.
+            let mut slices = measure::strain_slices::<D>(
+                reference,
                 &g.pos,
                 &g.radius,
                 lo,
@@ -273,7 +276,12 @@ impl<D: Dim> StageReport<D> {
                 wants.strain_cells.max(8),
                 3.0 * mean_d,
             );
-            let band = measure::detect_bands(&grid, mean_d);
+            let band = if D::DIM == 3 {
+                measure::detect_bands_3d(&slices, mean_d)
+            } else {
+                measure::detect_bands(&slices[0], mean_d)
+            };
+            let grid = slices.swap_remove(0);
             m.band_detected = band.detected;
             if band.detected {
                 m.band_angle_deg = band.angle_deg;

@@ -344,8 +344,8 @@ impl<D: Dim> Session<D> {
                     grains: &p.world.grains,
                     walls: &p.world.walls,
                     contacts: &report.contacts,
-                    ref_pos: (p.ref_pos.len() == p.world.grains.len())
-                        .then_some(p.ref_pos.as_slice()),
+                    ref_pos: (p.strain_reference().len() == p.world.grains.len())
+                        .then_some(p.strain_reference()),
                     strain: report.strain.as_ref(),
                     circles: &report.circles,
                     scalars: &scalars,

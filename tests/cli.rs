@@ -130,6 +130,11 @@ fn bad_scenes_get_clear_errors() {
             "protocol.hr",
         ),
         (
+            write("window.toml", TINY),
+            vec!["--set", "measure.strain_window=-0.1"],
+            "measure.strain_window",
+        ),
+        (
             write(
                 "radii.toml",
                 &TINY.replace("r_min = 0.4e-3", "r_min = 0.7e-3"),

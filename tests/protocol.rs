@@ -239,3 +239,43 @@ fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     );
     assert_eq!(p.removed_grains, 0);
 }
+
+#[test]
+fn a_strain_window_measures_from_the_stage_that_far_back() {
+    let window = 0.01;
+    let mut p =
+        Protocol::<D2>::new(small(&[&format!("measure.strain_window={window}")])).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    assert_eq!(p.strain_reference(), p.ref_pos.as_slice());
+    // (mass loss, positions) at the start and at the end of every stage.
+    let mut ends = vec![(0.0, p.world.grains.pos.clone())];
+    while p.phase != Phase::Done {
+        if matches!(p.advance(1000), Progress::StageDone) {
+            ends.push((p.mass_loss(), p.world.grains.pos.clone()));
+            let now = p.mass_loss();
+            // The latest stage end at least `window` back, or the start while there is none.
+            let want = ends
+                .iter()
+                .rev()
+                .find(|(m, _)| *m <= now - window)
+                .unwrap_or(&ends[0]);
+            assert!(
+                p.strain_reference() == want.1.as_slice(),
+                "stage {} at ΔM/M0 = {now:.4}: reference is not the stage end at {:.4}",
+                p.stage,
+                want.0
+            );
+        }
+    }
+    assert!(ends.len() > 4, "{} stages", ends.len() - 1);
+    assert!(
+        p.strain_reference() != p.ref_pos.as_slice(),
+        "the window moved on"
+    );
+    // Without a window the reference stays at the start of dissolution.
+    let mut q = Protocol::<D2>::new(small(&["dissolution.target_mass_loss=0.01"])).expect("builds");
+    while q.phase != Phase::Done {
+        q.advance(1000);
+    }
+    assert_eq!(q.strain_reference(), q.ref_pos.as_slice());
+}

@@ -15,7 +15,8 @@
 //!    profile across the band, averaged along its length, in mean grain diameters.
 //!
 //! The report gives the largest band's angle and thickness (bands are sorted by cell count);
-//! [`find_bands`] returns all of them.
+//! [`find_bands`] returns all of them. In 3D, [`detect_bands_3d`] runs this on several vertical
+//! slices and keeps a band only where parallel slices agree on it.
 
 use std::f64::consts::PI;
 
@@ -75,7 +76,8 @@ pub struct BandReport {
     pub angle_deg: f64,
     /// Thickness of the largest band in mean grain diameters (NaN if none).
     pub thickness_grains: f64,
-    /// Number of bands.
+    /// Number of bands (3D, [`detect_bands_3d`]: the number of slices the detected plane
+    /// crosses).
     pub bands: usize,
     /// The γmax threshold used.
     pub threshold: f64,
@@ -96,6 +98,114 @@ pub fn detect_bands_with(grid: &StrainGrid, mean_diameter: f64, opts: &BandOptio
         thickness_grains: largest.map_or(f64::NAN, |b| b.thickness_grains),
         bands: bands.len(),
         threshold,
+    }
+}
+
+/// Angles within which bands in parallel slices are taken for the trace of one plane (deg).
+pub const SLICE_ANGLE_TOLERANCE_DEG: f64 = 10.0;
+
+/// Shear bands of a 3D packing from its vertical slices ([`strain_slices`]
+/// (super::strain::strain_slices)). A band in one slice may be a section artefact; a band
+/// *plane* crosses parallel slices with the same trace angle and dip direction. So:
+///
+/// 1. Bands are found in each slice as in 2D ([`find_bands`]); those thinner than one mean
+///    grain diameter are dropped (no shear band is thinner than a grain).
+/// 2. Slices are grouped by plane (x–z, y–z). A candidate is a band of one slice together
+///    with, in each other slice of its group, the band closest to it in angle if within
+///    [`SLICE_ANGLE_TOLERANCE_DEG`] and dipping the same way (the sign of the trace's
+///    slope; not compared within 10° of horizontal or vertical, where it is ill-defined).
+/// 3. A plane is detected when a candidate spans at least two slices. The report gives the
+///    candidate spanning most slices: the median of its angles and thicknesses, and in
+///    `bands` the number of slices it spans. Between candidates spanning as many slices the
+///    steeper one wins: a plane's trace in a section parallel to its strike is horizontal,
+///    and the other group of slices shows its dip.
+///
+/// The angle is the trace's dip in its section: the plane's true dip when it strikes along a
+/// wall (normal to one group of slices), a lower bound otherwise.
+pub fn detect_bands_3d(slices: &[StrainGrid], mean_diameter: f64) -> BandReport {
+    let opts = BandOptions::default();
+    let found: Vec<(usize, [usize; 2], Vec<Band>)> = slices
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let (_, bands) = find_bands(g, mean_diameter, &opts);
+            let kept = bands
+                .into_iter()
+                .filter(|b| b.thickness_grains >= 1.0)
+                .collect();
+            (k, g.plane, kept)
+        })
+        .collect();
+    let slope = |b: &Band| {
+        let ill = b.angle_deg < 10.0 || b.angle_deg > 80.0;
+        (!ill).then(|| (b.direction[0] * b.direction[1]).signum())
+    };
+    let mut best: Option<(usize, f64, Vec<&Band>)> = None;
+    for (k, plane, bands) in &found {
+        for b in bands {
+            let mut members = vec![b];
+            for (k2, plane2, others) in &found {
+                if k2 == k || plane2 != plane {
+                    continue;
+                }
+                let closest = others
+                    .iter()
+                    .filter(|o| {
+                        let same = match (slope(b), slope(o)) {
+                            (Some(x), Some(y)) => x == y,
+                            _ => true,
+                        };
+                        same && (o.angle_deg - b.angle_deg).abs() <= SLICE_ANGLE_TOLERANCE_DEG
+                    })
+                    .min_by(|x, y| {
+                        (x.angle_deg - b.angle_deg)
+                            .abs()
+                            .total_cmp(&(y.angle_deg - b.angle_deg).abs())
+                    });
+                members.extend(closest);
+            }
+            let angle = median(members.iter().map(|m| m.angle_deg));
+            let better = best
+                .as_ref()
+                .is_none_or(|(n, a, _)| (members.len(), angle) > (*n, *a));
+            if better {
+                best = Some((members.len(), angle, members));
+            }
+        }
+    }
+    let threshold = slices.first().map_or(f64::NAN, |g| {
+        threshold(&g.values, opts.k_sigma).unwrap_or(f64::NAN)
+    });
+    match best {
+        Some((n, _, members)) if n >= 2 => BandReport {
+            detected: true,
+            angle_deg: median(members.iter().map(|m| m.angle_deg)),
+            thickness_grains: median(members.iter().map(|m| m.thickness_grains)),
+            bands: n,
+            threshold,
+        },
+        _ => BandReport {
+            detected: false,
+            angle_deg: f64::NAN,
+            thickness_grains: f64::NAN,
+            bands: 0,
+            threshold,
+        },
+    }
+}
+
+/// Median of the finite values (NaN if none).
+fn median(values: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
     }
 }
 
@@ -623,5 +733,111 @@ mod tests {
             .map(|k| Some(10.0 - (k as f64 - 10.0).abs()))
             .collect();
         assert!((fwhm(&profile, 10, 3).unwrap_or(0.0) - 10.0).abs() < 1e-12);
+    }
+
+    /// A jittered cubic packing of unit-diameter grains filling `[0, n]³`.
+    fn lattice_3d(n: usize, seed: u64) -> Vec<glam::DVec3> {
+        let mut r = rng(seed);
+        (0..n * n * n)
+            .map(|k| {
+                let c =
+                    glam::DVec3::new((k % n) as f64, ((k / n) % n) as f64, (k / (n * n)) as f64);
+                c + glam::DVec3::splat(0.5)
+                    + glam::DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.2
+            })
+            .collect()
+    }
+
+    /// A shear zone `width` thick through the box centre, dipping `dip_deg` towards `+axis`
+    /// (0 = x, 1 = y), slip `gamma` per unit thickness along the dip, and a uniform vertical
+    /// shortening of 2 % on top.
+    fn sheared(
+        pos: &[glam::DVec3],
+        n: usize,
+        axis: usize,
+        dip_deg: f64,
+        width: f64,
+        gamma: f64,
+    ) -> Vec<glam::DVec3> {
+        let (s, c) = dip_deg.to_radians().sin_cos();
+        let mut dip = glam::DVec3::new(0.0, 0.0, s);
+        dip[axis] = c;
+        let mut normal = glam::DVec3::new(0.0, 0.0, c);
+        normal[axis] = -s;
+        let centre = glam::DVec3::splat(0.5 * n as f64);
+        pos.iter()
+            .map(|&p| {
+                let d = (p - centre).dot(normal);
+                let slip = gamma * d.clamp(-0.5 * width, 0.5 * width);
+                p + dip * slip - glam::DVec3::new(0.0, 0.0, 0.02 * p.z)
+            })
+            .collect()
+    }
+
+    fn slices(pos: &[glam::DVec3], moved: &[glam::DVec3], n: usize) -> Vec<StrainGrid> {
+        use crate::math::D3;
+        let radius = vec![0.5; pos.len()];
+        let hi = glam::DVec3::splat(n as f64);
+        crate::measure::strain_slices::<D3>(pos, moved, &radius, glam::DVec3::ZERO, hi, 2 * n, 3.0)
+    }
+
+    #[test]
+    fn a_3d_shear_plane_is_found_across_slices_for_either_strike() {
+        let n = 24;
+        let pos = lattice_3d(n, 9);
+        for axis in [0, 1] {
+            let moved = sheared(&pos, n, axis, 60.0, 6.0, 0.1);
+            let grids = slices(&pos, &moved, n);
+            assert_eq!(grids.len(), 6);
+            let r = detect_bands_3d(&grids, 1.0);
+            assert!(r.detected && r.bands >= 2, "strike normal to {axis}: {r:?}");
+            assert!(
+                (r.angle_deg - 60.0).abs() < 4.0,
+                "strike normal to {axis}: {r:?}"
+            );
+            assert!(
+                (r.thickness_grains / 6.0 - 1.0).abs() < 0.3,
+                "strike normal to {axis}: {r:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_3d_packing_without_a_plane_has_no_band() {
+        let n = 24;
+        let pos = lattice_3d(n, 4);
+        let mut r = rng(21);
+        // Uniform shortening plus grain-scale jitter: no plane.
+        let moved: Vec<glam::DVec3> = pos
+            .iter()
+            .map(|&p| {
+                p - glam::DVec3::new(0.0, 0.0, 0.02 * p.z)
+                    + glam::DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.02
+            })
+            .collect();
+        let report = detect_bands_3d(&slices(&pos, &moved, n), 1.0);
+        assert!(!report.detected, "{report:?}");
+        // A 60° band in one slice only (a patch confined to the mid-plane slab) is no plane.
+        let moved: Vec<glam::DVec3> = sheared(&pos, n, 0, 60.0, 6.0, 0.1)
+            .into_iter()
+            .zip(&pos)
+            .map(|(m, &p)| {
+                if (p.y - 12.0).abs() < 4.0 {
+                    m
+                } else {
+                    p - glam::DVec3::new(0.0, 0.0, 0.02 * p.z)
+                }
+            })
+            .collect();
+        let grids = slices(&pos, &moved, n);
+        assert!(
+            detect_bands(&grids[0], 1.0).detected,
+            "the mid-plane alone shows it"
+        );
+        let report = detect_bands_3d(&grids, 1.0);
+        // (The patch's edges at y = 8 and 16 are vertical shear planes that the y–z slices
+        // may show; the 60° trace itself must not be reported.)
+        let plane_at_60 = report.detected && (report.angle_deg - 60.0).abs() < 10.0;
+        assert!(!plane_at_60, "{report:?}");
     }
 }

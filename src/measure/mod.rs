@@ -25,7 +25,9 @@ pub mod scalars;
 pub mod strain;
 pub mod stress;
 
-pub use bands::{Band, BandOptions, BandReport, detect_bands, detect_bands_with, find_bands};
+pub use bands::{
+    Band, BandOptions, BandReport, detect_bands, detect_bands_3d, detect_bands_with, find_bands,
+};
 pub use coordination::{Coordination, contacts_per_grain, coordination, region_coordination};
 pub use fabric::{Fabric2, deviatoric_anisotropy_3d, fabric_2d, fabric_tensor};
 pub use histogram::{Histogram, histogram};
@@ -35,7 +37,10 @@ pub use porosity::{
 pub use scalars::{
     contact_force_magnitude, inertial_number, mass_loss, unbalanced_force_ratio, wall_normal_force,
 };
-pub use strain::{StrainGrid, grain_max_shear, max_shear_strain, strain_field, strain_tensors};
+pub use strain::{
+    SLICES_3D, StrainGrid, grain_max_shear, max_shear_strain, strain_field, strain_slices,
+    strain_tensors,
+};
 pub use stress::{
     Tensor3, contact_stress, force_on_j, mean_stress, stress_ratio_from_tensor, symmetric,
 };

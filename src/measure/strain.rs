@@ -17,7 +17,9 @@
 //! cell up to about a grain diameter away, so the image has no holes inside the packing
 //! while cells beyond its free surface stay NaN. In 3D only grains within a slab of
 //! ±`neighbourhood` about the mid-plane `y = (lo.y + hi.y)/2` are rasterised; their fits
-//! still use all their 3D neighbours.
+//! still use all their 3D neighbours. [`strain_slices`] gives the field in several vertical
+//! slices of a 3D box (x–z and y–z), for the band detection of
+//! [`detect_bands_3d`](super::bands::detect_bands_3d).
 
 use std::collections::VecDeque;
 
@@ -43,7 +45,7 @@ pub struct StrainGrid {
     pub values: Vec<f64>,
     /// World axes of the grid's x and y: `[0, 1]` in 2D, `[0, 2]` in 3D.
     pub plane: [usize; 2],
-    /// 3D: the mid-plane coordinate along axis 1 through which the slice is taken.
+    /// 3D: the coordinate, along the third axis (the one not in `plane`), of the slice.
     pub slice_coord: Option<f64>,
 }
 
@@ -293,20 +295,122 @@ pub fn strain_field<D: Dim>(
     cells_across: usize,
     neighbourhood: f64,
 ) -> StrainGrid {
-    let plane = [0, D::VERTICAL];
+    let slice = (D::DIM == 3).then_some((1, 0.5));
+    let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, |k| {
+        slice.is_none_or(|s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood))
+    });
+    rasterise::<D>(
+        &eps,
+        pos,
+        radius,
+        lo,
+        hi,
+        cells_across,
+        neighbourhood,
+        slice,
+    )
+}
+
+/// The slices [`strain_slices`] takes in 3D: `(axis normal to the slice, position as a
+/// fraction of the box along it)`. Three x–z slices (normal y) and three y–z slices (normal
+/// x), at a quarter, half and three quarters of the box; the x–z mid-plane, which
+/// [`strain_field`] gives and the recording shows, comes first.
+pub const SLICES_3D: [(usize, f64); 6] = [
+    (1, 0.5),
+    (1, 0.25),
+    (1, 0.75),
+    (0, 0.5),
+    (0, 0.25),
+    (0, 0.75),
+];
+
+/// The γmax field in several vertical slices. 2D: the one plane, as [`strain_field`]. 3D: the
+/// slices of [`SLICES_3D`], each through the grains of the slab `±neighbourhood` about it
+/// (x–z slices in the plane `[0, 2]`, y–z slices in `[1, 2]`). The strain tensors are fitted
+/// once, for the grains in any slab.
+pub fn strain_slices<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    lo: D::Vector,
+    hi: D::Vector,
+    cells_across: usize,
+    neighbourhood: f64,
+) -> Vec<StrainGrid> {
+    if D::DIM == 2 {
+        return vec![strain_field::<D>(
+            ref_pos,
+            pos,
+            radius,
+            lo,
+            hi,
+            cells_across,
+            neighbourhood,
+        )];
+    }
+    let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, |k| {
+        SLICES_3D
+            .iter()
+            .any(|&s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood))
+    });
+    SLICES_3D
+        .iter()
+        .map(|&s| {
+            rasterise::<D>(
+                &eps,
+                pos,
+                radius,
+                lo,
+                hi,
+                cells_across,
+                neighbourhood,
+                Some(s),
+            )
+        })
+        .collect()
+}
+
+/// Whether `p` lies in the slab `±half` about the slice `(axis, fraction)` of `[lo, hi]`.
+fn in_slab<D: Dim>(
+    p: D::Vector,
+    lo: D::Vector,
+    hi: D::Vector,
+    slice: (usize, f64),
+    half: f64,
+) -> bool {
+    let (axis, f) = slice;
+    let at = D::get(lo, axis) + f * (D::get(hi, axis) - D::get(lo, axis));
+    (D::get(p, axis) - at).abs() <= half
+}
+
+/// Rasterise the γmax of the grains of one slice (all grains in 2D) on a grid over the box.
+#[allow(clippy::too_many_arguments)]
+fn rasterise<D: Dim>(
+    eps: &[Option<Tensor3>],
+    pos: &[D::Vector],
+    radius: &[f64],
+    lo: D::Vector,
+    hi: D::Vector,
+    cells_across: usize,
+    neighbourhood: f64,
+    slice: Option<(usize, f64)>,
+) -> StrainGrid {
+    let plane = match slice {
+        Some((0, _)) => [1, D::VERTICAL],
+        _ => [0, D::VERTICAL],
+    };
     let corner = |v: D::Vector| [D::get(v, plane[0]), D::get(v, plane[1])];
     let mut grid = empty_grid(corner(lo), corner(hi), cells_across, plane);
-    let slice = (D::DIM == 3).then(|| 0.5 * (D::get(lo, 1) + D::get(hi, 1)));
-    grid.slice_coord = slice;
+    grid.slice_coord =
+        slice.map(|(axis, f)| D::get(lo, axis) + f * (D::get(hi, axis) - D::get(lo, axis)));
     if grid.values.is_empty() {
         return grid;
     }
-    let in_slab = |k: usize| slice.is_none_or(|y| (D::get(pos[k], 1) - y).abs() <= neighbourhood);
-    let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, in_slab);
-    let samples = eps
-        .iter()
-        .enumerate()
-        .filter_map(|(k, e)| e.map(|e| (corner(pos[k]), max_shear_strain(&e, plane))));
+    let samples = eps.iter().enumerate().filter_map(|(k, e)| {
+        let inside = slice.is_none_or(|s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood));
+        e.filter(|_| inside)
+            .map(|e| (corner(pos[k]), max_shear_strain(&e, plane)))
+    });
     average_into(&mut grid, samples);
     let d_max = 2.0 * radius.iter().copied().fold(0.0, f64::max);
     let steps = (d_max / grid.cell[0].min(grid.cell[1])).ceil() as usize + 1;

@@ -103,6 +103,9 @@ pub struct Protocol<D: Dim> {
     pub stage: u64,
     /// Positions when dissolution began (for displacements and strain), by slot.
     pub ref_pos: Vec<D::Vector>,
+    /// With a strain window (`measure.strain_window` > 0): `(mass loss, positions)` at the
+    /// ends of recent stages, oldest first; the first is the strain reference.
+    strain_history: std::collections::VecDeque<(f64, Vec<D::Vector>)>,
     /// Height of the packing when dissolution began (m).
     pub h0: f64,
     /// Steps of the last equilibration.
@@ -170,6 +173,7 @@ impl<D: Dim> Protocol<D> {
             phase: Phase::Forming,
             stage: 0,
             ref_pos: Vec::new(),
+            strain_history: Default::default(),
             h0: 0.0,
             last_equilibration_steps: 0,
             capped_stages: 0,
@@ -245,6 +249,33 @@ impl<D: Dim> Protocol<D> {
         self.growing = self.growth.iter().any(|&g| g > 0.0);
         self.phase = Phase::Forming;
         self.phase_steps = 0;
+    }
+
+    /// The positions the strain field is measured from: when dissolution began, or with a
+    /// strain window the end of the latest stage at least `measure.strain_window` of mass loss
+    /// ago (the oldest kept, early on).
+    pub fn strain_reference(&self) -> &[D::Vector] {
+        self.strain_history
+            .front()
+            .map_or(self.ref_pos.as_slice(), |(_, pos)| pos.as_slice())
+    }
+
+    /// Keep the current positions for a strain window and drop the ones it no longer needs.
+    fn note_strain_reference(&mut self) {
+        let window = self.scene.file.measure.strain_window;
+        if window <= 0.0 {
+            return;
+        }
+        let ml = self.mass_loss();
+        self.strain_history
+            .push_back((ml, self.world.grains.pos.clone()));
+        while self
+            .strain_history
+            .get(1)
+            .is_some_and(|(m, _)| *m <= ml - window)
+        {
+            self.strain_history.pop_front();
+        }
     }
 
     /// Mass loss ΔM/M0 since dissolution began (paper eq. 1–2; removed grains count as lost).
@@ -724,6 +755,8 @@ impl<D: Dim> Protocol<D> {
         g.radius0.clone_from(&g.radius);
         self.m0_sum = g.radius.iter().map(|&r| r.powi(D::DIM as i32)).sum();
         self.ref_pos.clone_from(&g.pos);
+        self.strain_history.clear();
+        self.note_strain_reference();
         self.h0 = self.height();
         self.stage = 0;
         self.shrink_left = self.scene.file.dissolution.shrink_steps;
@@ -829,6 +862,7 @@ impl<D: Dim> Protocol<D> {
         self.last_equilibration_steps = self.phase_steps;
         self.stage += 1;
         self.remove_dissolved();
+        self.note_strain_reference();
         self.world
             .update_time_step(self.scene.file.time.dt, self.fraction);
         let ds = &self.scene.file.dissolution;
@@ -866,6 +900,13 @@ impl<D: Dim> Protocol<D> {
             k += 1;
             keep[k - 1]
         });
+        for (_, pos) in &mut self.strain_history {
+            let mut k = 0;
+            pos.retain(|_| {
+                k += 1;
+                keep[k - 1]
+            });
+        }
         let n = self.world.remove_grains(&keep);
         self.removed_grains += n;
         self.events

@@ -314,4 +314,9 @@ pub struct MeasureSpec {
     /// Measurement circles (spheres in 3D) as fractions of the box: `[fx, fy, (fz,) fr]`, the
     /// radius a fraction of the box width. Keep them ≥ 5 mean diameters from walls.
     pub circles: Vec<Vec<f64>>,
+    /// Strain window: the strain field (and the band detection on it) is taken from the
+    /// displacement over the last `strain_window` of mass loss (ΔM/M0), an incremental field
+    /// that shows the bands active now. 0 (the default, the paper's definition): from the
+    /// positions when dissolution began.
+    pub strain_window: f64,
 }

@@ -281,6 +281,7 @@ impl Scene {
         if ds.shrink_steps == 0 {
             return Err(self.err("dissolution.shrink_steps", "must be at least 1"));
         }
+        in_range("measure.strain_window", f.measure.strain_window, 0.0, 1.0)?;
         for (c, circle) in f.measure.circles.iter().enumerate() {
             if circle.len() != dim + 1 {
                 return Err(self.err(
