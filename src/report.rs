@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::math::Dim;
-use crate::measure::{self, BandReport, Histogram, StrainGrid};
+use crate::measure::{self, Band, BandReport, Histogram, StrainGrid};
 use crate::protocol::Protocol;
 use crate::world::{GrainContact, Side};
 
@@ -153,6 +153,8 @@ pub struct StageReport<D: Dim> {
     pub strain: Option<StrainGrid>,
     /// Shear bands found in it.
     pub band: Option<BandReport>,
+    /// Every band found (2D, largest first), or the traces of the detected plane (3D).
+    pub bands: Vec<Band>,
     /// Histogram of radii (m).
     pub radius_hist: Option<Histogram>,
     /// Histogram of normal forces over their mean.
@@ -264,6 +266,7 @@ impl<D: Dim> StageReport<D> {
             0.0
         };
         let reference = p.strain_reference();
+        let mut bands = Vec::new();
         let (strain, band) = if wants.strain && reference.len() == n && n > 0 {
             // 3D: bands are planes, found as traces that agree across parallel slices; the
             // recording shows the first slice, the x–z mid-plane.
@@ -276,11 +279,14 @@ impl<D: Dim> StageReport<D> {
                 wants.strain_cells.max(8),
                 3.0 * mean_d,
             );
-            let band = if D::DIM == 3 {
+            let (band, found) = if D::DIM == 3 {
                 measure::detect_bands_3d(&slices, mean_d)
             } else {
-                measure::detect_bands(&slices[0], mean_d)
+                let opts = measure::BandOptions::default();
+                let (threshold, found) = measure::find_bands(&slices[0], mean_d, &opts);
+                (measure::summarise(threshold, &found), found)
             };
+            bands = found;
             let grid = slices.swap_remove(0);
             m.band_detected = band.detected;
             if band.detected {
@@ -315,6 +321,7 @@ impl<D: Dim> StageReport<D> {
             contacts,
             strain,
             band,
+            bands,
             radius_hist,
             force_hist,
             polar,
@@ -409,6 +416,39 @@ pub struct BandSummary {
     pub stages_measured: u64,
     /// Of those, the stages with a band: bands that come and go show here.
     pub stages_detected: u64,
+    /// Every band at the last stage (2D: conjugate sets show as bands rising both ways; 3D:
+    /// the detected plane's trace in each slice it crosses), largest first.
+    pub bands_at_end: Vec<BandTrace>,
+}
+
+/// One band of [`BandSummary::bands_at_end`].
+#[derive(Clone, Debug, Serialize, Default)]
+pub struct BandTrace {
+    /// Acute angle from the horizontal (deg).
+    pub angle_deg: f64,
+    /// FWHM thickness in mean grain diameters.
+    pub thickness_grains: f64,
+    /// The axis along which it rises: `+x`, `-x` (3D y–z slices: `+y`, `-y`).
+    pub rises_towards: String,
+    /// Length along its axis (m).
+    pub length_m: f64,
+    /// Centre (m) in its plane (horizontal, vertical).
+    pub centre_m: [f64; 2],
+    /// Grid cells above the threshold.
+    pub cells: usize,
+}
+
+impl From<&Band> for BandTrace {
+    fn from(b: &Band) -> Self {
+        Self {
+            angle_deg: b.angle_deg,
+            thickness_grains: b.thickness_grains,
+            rises_towards: b.rises_towards(),
+            length_m: b.length,
+            centre_m: b.centre,
+            cells: b.cells,
+        }
+    }
 }
 
 /// `NAME.summary.json`.
@@ -456,7 +496,7 @@ pub struct Summary {
 
 impl Summary {
     /// Fold one stage into the summary.
-    pub fn update(&mut self, m: &StageMetrics, band: Option<&BandReport>) {
+    pub fn update(&mut self, m: &StageMetrics, band: Option<&BandReport>, bands: &[Band]) {
         if m.stage == 0 {
             self.grains = m.grains;
             self.porosity_initial = m.porosity;
@@ -480,6 +520,7 @@ impl Summary {
             self.shear_band.detected = b.detected;
             self.shear_band.angle_deg = b.detected.then_some(b.angle_deg);
             self.shear_band.thickness_grains = b.detected.then_some(b.thickness_grains);
+            self.shear_band.bands_at_end = bands.iter().map(BandTrace::from).collect();
             if b.detected && self.shear_band.first_detected_at_mass_loss.is_none() {
                 self.shear_band.first_detected_at_mass_loss = Some(m.mass_loss);
             }

@@ -313,7 +313,8 @@ impl<D: Dim> Session<D> {
         }
         let first_band =
             report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
-        self.summary.update(&report.metrics, report.band.as_ref());
+        self.summary
+            .update(&report.metrics, report.band.as_ref(), &report.bands);
         self.summary.capped_stages = p.capped_stages;
         if first_band {
             self.protocol.events.push(format!(

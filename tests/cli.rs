@@ -286,6 +286,19 @@ fn a_run_writes_metrics_summary_and_recording() {
     let measured = sb["stages_measured"].as_u64().expect("stages_measured");
     assert_eq!(sb["stages_detected"].as_u64(), Some(with_band));
     assert!(measured >= 1 && with_band <= measured);
+    // The band list at the end agrees with the last row: empty without a band, and its first
+    // (largest) band is the one the row reports.
+    let last = rows.last().expect("rows").split(',').collect::<Vec<_>>();
+    let list = sb["bands_at_end"].as_array().expect("bands_at_end");
+    if last[col] == "true" {
+        let angle: f64 = last[col + 1].parse().expect("angle");
+        let first = list.first().expect("a band in the list");
+        // (The CSV rounds the angle to 0.01°.)
+        assert!((first["angle_deg"].as_f64().expect("angle") - angle).abs() < 0.006);
+        assert!(matches!(first["rises_towards"].as_str(), Some("+x" | "-x")));
+    } else {
+        assert!(list.is_empty(), "{list:?}");
+    }
     assert!(out_rrd.metadata().expect("rrd written").len() > 1000);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(

@@ -65,6 +65,22 @@ pub struct Band {
     pub centre: [f64; 2],
     /// Unit direction of its axis (grid x, grid y).
     pub direction: [f64; 2],
+    /// World axes of the grid it was found in (`StrainGrid::plane`).
+    pub plane: [usize; 2],
+}
+
+impl Band {
+    /// The world axis, with its sign, along which the band rises: `"+x"` for a band rising to
+    /// the right in an x–vertical plane, `"-y"` for one rising towards −y in a y–z slice.
+    pub fn rises_towards(&self) -> String {
+        let axis = ["x", "y", "z"].get(self.plane[0]).copied().unwrap_or("?");
+        let sign = if self.direction[0] * self.direction[1] >= 0.0 {
+            '+'
+        } else {
+            '-'
+        };
+        format!("{sign}{axis}")
+    }
 }
 
 /// Summary of the shear bands in a strain grid.
@@ -91,6 +107,11 @@ pub fn detect_bands(grid: &StrainGrid, mean_diameter: f64) -> BandReport {
 /// Detect bands with the given options and summarise them.
 pub fn detect_bands_with(grid: &StrainGrid, mean_diameter: f64, opts: &BandOptions) -> BandReport {
     let (threshold, bands) = find_bands(grid, mean_diameter, opts);
+    summarise(threshold, &bands)
+}
+
+/// The report of the bands [`find_bands`] found with threshold `threshold`.
+pub fn summarise(threshold: f64, bands: &[Band]) -> BandReport {
     let largest = bands.first();
     BandReport {
         detected: largest.is_some(),
@@ -118,11 +139,12 @@ pub const SLICE_ANGLE_TOLERANCE_DEG: f64 = 10.0;
 ///    candidate spanning most slices: the median of its angles and thicknesses, and in
 ///    `bands` the number of slices it spans. Between candidates spanning as many slices the
 ///    steeper one wins: a plane's trace in a section parallel to its strike is horizontal,
-///    and the other group of slices shows its dip.
+///    and the other group of slices shows its dip. Also returned: the plane's traces, one per
+///    slice it spans.
 ///
 /// The angle is the trace's dip in its section: the plane's true dip when it strikes along a
 /// wall (normal to one group of slices), a lower bound otherwise.
-pub fn detect_bands_3d(slices: &[StrainGrid], mean_diameter: f64) -> BandReport {
+pub fn detect_bands_3d(slices: &[StrainGrid], mean_diameter: f64) -> (BandReport, Vec<Band>) {
     let opts = BandOptions::default();
     let found: Vec<(usize, [usize; 2], Vec<Band>)> = slices
         .iter()
@@ -177,20 +199,26 @@ pub fn detect_bands_3d(slices: &[StrainGrid], mean_diameter: f64) -> BandReport 
         threshold(&g.values, opts.k_sigma).unwrap_or(f64::NAN)
     });
     match best {
-        Some((n, _, members)) if n >= 2 => BandReport {
-            detected: true,
-            angle_deg: median(members.iter().map(|m| m.angle_deg)),
-            thickness_grains: median(members.iter().map(|m| m.thickness_grains)),
-            bands: n,
-            threshold,
-        },
-        _ => BandReport {
-            detected: false,
-            angle_deg: f64::NAN,
-            thickness_grains: f64::NAN,
-            bands: 0,
-            threshold,
-        },
+        Some((n, _, members)) if n >= 2 => (
+            BandReport {
+                detected: true,
+                angle_deg: median(members.iter().map(|m| m.angle_deg)),
+                thickness_grains: median(members.iter().map(|m| m.thickness_grains)),
+                bands: n,
+                threshold,
+            },
+            members.into_iter().cloned().collect(),
+        ),
+        _ => (
+            BandReport {
+                detected: false,
+                angle_deg: f64::NAN,
+                thickness_grains: f64::NAN,
+                bands: 0,
+                threshold,
+            },
+            Vec::new(),
+        ),
     }
 }
 
@@ -231,7 +259,7 @@ pub fn find_bands(grid: &StrainGrid, mean_diameter: f64, opts: &BandOptions) -> 
             continue;
         }
         for line in split_lines(grid, &points, opts, min_length) {
-            bands.push(describe(&line, mean_diameter));
+            bands.push(describe(&line, mean_diameter, grid.plane));
         }
     }
     bands.sort_by_key(|b| std::cmp::Reverse(b.cells));
@@ -478,7 +506,7 @@ fn plateau(hist: &[u32]) -> (usize, usize) {
 }
 
 /// Angle, thickness and extent of a band.
-fn describe(line: &Line, mean_diameter: f64) -> Band {
+fn describe(line: &Line, mean_diameter: f64, plane: [usize; 2]) -> Band {
     let Pca {
         mean,
         major,
@@ -498,6 +526,7 @@ fn describe(line: &Line, mean_diameter: f64) -> Band {
         cells: line.points.len(),
         centre: mean,
         direction: major,
+        plane,
     }
 }
 
@@ -789,8 +818,15 @@ mod tests {
             let moved = sheared(&pos, n, axis, 60.0, 6.0, 0.1);
             let grids = slices(&pos, &moved, n);
             assert_eq!(grids.len(), 6);
-            let r = detect_bands_3d(&grids, 1.0);
+            let (r, traces) = detect_bands_3d(&grids, 1.0);
             assert!(r.detected && r.bands >= 2, "strike normal to {axis}: {r:?}");
+            assert_eq!(traces.len(), r.bands);
+            // The plane rises towards +x (or +y): its traces say so in their own slices.
+            let want = if axis == 0 { "+x" } else { "+y" };
+            assert!(
+                traces.iter().all(|t| t.rises_towards() == want),
+                "{traces:?}"
+            );
             assert!(
                 (r.angle_deg - 60.0).abs() < 4.0,
                 "strike normal to {axis}: {r:?}"
@@ -815,7 +851,7 @@ mod tests {
                     + glam::DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.02
             })
             .collect();
-        let report = detect_bands_3d(&slices(&pos, &moved, n), 1.0);
+        let (report, _) = detect_bands_3d(&slices(&pos, &moved, n), 1.0);
         assert!(!report.detected, "{report:?}");
         // A 60° band in one slice only (a patch confined to the mid-plane slab) is no plane.
         let moved: Vec<glam::DVec3> = sheared(&pos, n, 0, 60.0, 6.0, 0.1)
@@ -834,7 +870,7 @@ mod tests {
             detect_bands(&grids[0], 1.0).detected,
             "the mid-plane alone shows it"
         );
-        let report = detect_bands_3d(&grids, 1.0);
+        let (report, _) = detect_bands_3d(&grids, 1.0);
         // (The patch's edges at y = 8 and 16 are vertical shear planes that the y–z slices
         // may show; the 60° trace itself must not be reported.)
         let plane_at_60 = report.detected && (report.angle_deg - 60.0).abs() < 10.0;

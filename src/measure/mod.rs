@@ -27,6 +27,7 @@ pub mod stress;
 
 pub use bands::{
     Band, BandOptions, BandReport, detect_bands, detect_bands_3d, detect_bands_with, find_bands,
+    summarise,
 };
 pub use coordination::{Coordination, contacts_per_grain, coordination, region_coordination};
 pub use fabric::{Fabric2, deviatoric_anisotropy_3d, fabric_2d, fabric_tensor};
