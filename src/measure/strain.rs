@@ -295,20 +295,17 @@ pub fn strain_field<D: Dim>(
     cells_across: usize,
     neighbourhood: f64,
 ) -> StrainGrid {
-    let slice = (D::DIM == 3).then_some((1, 0.5));
-    let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, |k| {
-        slice.is_none_or(|s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood))
-    });
-    rasterise::<D>(
-        &eps,
+    let slice = (D::DIM == 3).then_some(SLICES_3D[0]);
+    let grids = fields::<D>(
+        ref_pos,
         pos,
         radius,
-        lo,
-        hi,
+        (lo, hi),
         cells_across,
         neighbourhood,
-        slice,
-    )
+        &[slice],
+    );
+    grids.into_iter().next().unwrap_or_default()
 }
 
 /// The slices [`strain_slices`] takes in 3D: `(axis normal to the slice, position as a
@@ -337,36 +334,41 @@ pub fn strain_slices<D: Dim>(
     cells_across: usize,
     neighbourhood: f64,
 ) -> Vec<StrainGrid> {
-    if D::DIM == 2 {
-        return vec![strain_field::<D>(
-            ref_pos,
-            pos,
-            radius,
-            lo,
-            hi,
-            cells_across,
-            neighbourhood,
-        )];
-    }
+    let slices: Vec<Option<(usize, f64)>> = if D::DIM == 2 {
+        vec![None]
+    } else {
+        SLICES_3D.iter().copied().map(Some).collect()
+    };
+    fields::<D>(
+        ref_pos,
+        pos,
+        radius,
+        (lo, hi),
+        cells_across,
+        neighbourhood,
+        &slices,
+    )
+}
+
+/// The γmax grids of `slices` (`None`: the whole 2D plane), the strain tensors fitted once for
+/// the grains any of them holds.
+fn fields<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    (lo, hi): (D::Vector, D::Vector),
+    cells_across: usize,
+    neighbourhood: f64,
+    slices: &[Option<(usize, f64)>],
+) -> Vec<StrainGrid> {
     let eps = strains_where::<D>(ref_pos, pos, radius, neighbourhood, |k| {
-        SLICES_3D
+        slices
             .iter()
-            .any(|&s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood))
+            .any(|s| s.is_none_or(|s| in_slab::<D>(pos[k], lo, hi, s, neighbourhood)))
     });
-    SLICES_3D
+    slices
         .iter()
-        .map(|&s| {
-            rasterise::<D>(
-                &eps,
-                pos,
-                radius,
-                lo,
-                hi,
-                cells_across,
-                neighbourhood,
-                Some(s),
-            )
-        })
+        .map(|&s| rasterise::<D>(&eps, pos, radius, lo, hi, cells_across, neighbourhood, s))
         .collect()
 }
 
