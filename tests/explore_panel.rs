@@ -3,7 +3,13 @@
 
 use std::time::Duration;
 
-use psdem::explore::fake::FakeSimulation;
+// The explorer's toy simulation, compiled from the library's source file (the library builds
+// it for its unit tests only): its `super::panel` and `super::sim` are these imports.
+#[path = "../src/explore/fake.rs"]
+mod fake;
+use psdem::explore::{panel, sim};
+
+use fake::FakeSimulation;
 use psdem::explore::{Boundary, Command, PanelState, SimThreadOptions, sim_thread};
 
 const WAIT: Duration = Duration::from_secs(10);

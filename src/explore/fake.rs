@@ -1,4 +1,5 @@
-//! A toy [`LiveSimulation`] for tests and for trying the explorer without the physics.
+//! A toy [`LiveSimulation`] for the explorer's tests (compiled into the unit tests and into
+//! `tests/explore_panel.rs`, not into the library).
 //!
 //! Grains sit on a triangular lattice; each stage shrinks them by a toy law
 //! ΔR = α'·(load)^β with the load growing with depth, and the column settles by the lost
@@ -59,7 +60,6 @@ pub struct FakeState {
 /// A toy simulation; see the module docs.
 pub struct FakeSimulation {
     state: Arc<Mutex<FakeState>>,
-    rec: Option<rerun::RecordingStream>,
     steps_per_s: f64,
 }
 
@@ -85,55 +85,15 @@ impl FakeSimulation {
         }));
         let sim = Self {
             state: Arc::clone(&state),
-            rec: None,
             steps_per_s: 0.0,
         };
         (sim, state)
-    }
-
-    /// The same fake, logging grains and plots to `rec` once per stage.
-    pub fn with_recording(mut self, rec: rerun::RecordingStream) -> Self {
-        self.rec = Some(rec);
-        self
     }
 
     fn state(&self) -> std::sync::MutexGuard<'_, FakeState> {
         self.state
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
-    fn log_stage(&self, s: &FakeState) -> anyhow::Result<()> {
-        let Some(rec) = &self.rec else {
-            return Ok(());
-        };
-        let columns = (s.grains as f64).sqrt().ceil().max(1.0) as usize;
-        let mut positions = Vec::with_capacity(s.grains);
-        let mut radii = Vec::with_capacity(s.grains);
-        let mut colors = Vec::with_capacity(s.grains);
-        let mut height = vec![0.0_f64; columns];
-        for (i, &r) in s.radii.iter().enumerate() {
-            let col = i % columns;
-            let x = 2.0 * col as f64 + if (i / columns) % 2 == 1 { 1.0 } else { 0.0 };
-            positions.push([x as f32, (height[col] + r) as f32]);
-            height[col] += 2.0 * r;
-            radii.push(r as f32);
-            let load = 1.0 - (i / columns) as f64 / (s.grains / columns).max(1) as f64;
-            colors.push([(255.0 * load) as u8, 80, (255.0 * (1.0 - load)) as u8]);
-        }
-        rec.set_time_sequence("stage", s.stage as i64);
-        rec.log(
-            "world/grains",
-            &rerun::Points2D::new(positions)
-                .with_radii(radii)
-                .with_colors(colors),
-        )?;
-        rec.log(
-            "plots/mass_loss",
-            &rerun::Scalars::single(mass_loss(&s.radii)),
-        )?;
-        rec.log("plots/k0", &rerun::Scalars::single(k0(s)))?;
-        Ok(())
     }
 
     fn shrink(s: &mut FakeState) {
@@ -205,7 +165,6 @@ impl LiveSimulation for FakeSimulation {
 
     fn advance(&mut self, max_steps: u64) -> anyhow::Result<()> {
         let mut done_steps = 0;
-        let mut finished_stages = Vec::new();
         {
             let mut s = self.state();
             while done_steps < max_steps && s.running && mass_loss(&s.radii) < TARGET_MASS_LOSS {
@@ -227,7 +186,6 @@ impl LiveSimulation for FakeSimulation {
                 s.steps_in_stage = 0;
                 Self::shrink(&mut s);
                 s.stage += 1;
-                finished_stages.push(s.clone());
                 if s.fail_at_stage == Some(s.stage) {
                     s.running = false;
                     anyhow::bail!("fake failure at stage {}", s.stage);
@@ -242,9 +200,6 @@ impl LiveSimulation for FakeSimulation {
         std::thread::sleep(cost);
         let grains = self.state().grains as f64;
         self.steps_per_s = grains * done_steps as f64 / cost.as_secs_f64().max(1e-9);
-        for s in &finished_stages {
-            self.log_stage(s)?;
-        }
         Ok(())
     }
 

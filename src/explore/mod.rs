@@ -17,9 +17,10 @@
 //! - `app` (feature `viewer`): the eframe app embedding `re_viewer::App`: [`run_explorer`],
 //!   [`view_file`].
 //! - [`live`]: psdem's real simulation behind the trait, and `explore_scene`.
-//! - [`fake`]: a toy simulation for tests and for trying the explorer without the physics.
+//! - `fake` (tests only): a toy simulation that behaves like the real one towards the panel.
 
-pub mod fake;
+#[cfg(test)]
+pub(crate) mod fake;
 pub mod live;
 pub mod panel;
 pub mod sim;
