@@ -339,11 +339,11 @@ fn circles_of<D: Dim>(p: &Protocol<D>, lo: D::Vector, hi: D::Vector) -> Vec<(D::
         .iter()
         .map(|c| {
             let mut centre = lo;
-            for a in 0..D::DIM {
+            for (a, &ca) in c.iter().enumerate().take(D::DIM) {
                 D::set(
                     &mut centre,
                     a,
-                    D::get(lo, a) + c[a] * (D::get(hi, a) - D::get(lo, a)),
+                    D::get(lo, a) + ca * (D::get(hi, a) - D::get(lo, a)),
                 );
             }
             (centre, c[D::DIM] * width)

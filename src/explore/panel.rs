@@ -3,7 +3,7 @@
 //!
 //! The panel never touches the simulation. Every user action goes through a small method on
 //! [`PanelState`] that updates the panel's own copy of the value and returns a `#[must_use]`
-//! [`Command`]; the simulation thread applies the commands between steps (STYLE.md item 9).
+//! [`Command`]; the simulation thread applies the commands between steps, so the UI never waits on the physics.
 //! Those methods are plain Rust, so the panel's logic is tested without a window; the egui
 //! function [`PanelState::ui`] only draws widgets and calls them.
 

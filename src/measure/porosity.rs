@@ -1,7 +1,8 @@
 //! Porosity: of a measurement circle (2D) or sphere (3D), and of the wall box.
 //!
 //! The region porosity uses the exact area (volume) of each grain's intersection with the
-//! measurement region (REFERENCE §5), so grains cut by the region boundary count in part.
+//! measurement region (the lens of two circles, or of two balls), so grains cut by the region
+//! boundary count in part.
 
 use std::f64::consts::PI;
 

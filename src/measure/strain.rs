@@ -7,7 +7,7 @@
 //! translation drops out). The small-strain tensor is `ε = sym(F) − I`, extension positive,
 //! with *tensorial* shear components: a simple shear `ux = γ y` gives `εxy = γ/2`. The
 //! maximum shear strain in the plane of axes `(a, b)` is the radius of Mohr's circle,
-//! `γmax = √(((εaa − εbb)/2)² + εab²)` (REFERENCE §5), so that simple shear gives
+//! `γmax = √(((εaa − εbb)/2)² + εab²)`, so that simple shear gives
 //! `γmax = γ/2`; a rigid rotation gives `sym(R) − I = (cos θ − 1) I` in the plane, hence 0.
 //! A grain whose neighbourhood is degenerate (fewer than DIM neighbours, or collinear /
 //! coplanar ones) has no strain. Removed grains (radius ≤ 0) are ignored.

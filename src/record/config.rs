@@ -187,7 +187,7 @@ impl RecordConfig {
 
     /// Whether stage number `stage` is one to log (`stage % every == 0`).
     pub fn should_log(&self, stage: u64) -> bool {
-        stage % u64::from(self.every.max(1)) == 0
+        stage.is_multiple_of(u64::from(self.every.max(1)))
     }
 
     /// The legend's sentence on force chains.

@@ -203,11 +203,11 @@ impl PanelState {
             );
             let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
             ui.horizontal(|ui| {
-                if ui.button("Save").clicked() || enter {
-                    if let Some(cmd) = self.save_recording(&self.save_path) {
-                        cmds.push(cmd);
-                        self.save_open = false;
-                    }
+                if (ui.button("Save").clicked() || enter)
+                    && let Some(cmd) = self.save_recording(&self.save_path)
+                {
+                    cmds.push(cmd);
+                    self.save_open = false;
                 }
                 if ui.button("Cancel").clicked() {
                     self.save_open = false;
