@@ -1,0 +1,570 @@
+//! Planning a study: the ladder of accuracy settings, read off the scene's own values, and the
+//! `--set` overrides that make each rung.
+
+use anyhow::{Context, Result, bail, ensure};
+
+use crate::physics::ContactLaw;
+use crate::scene::{Scene, default_fraction};
+
+/// The ladder of accuracy settings, as factors of the scene's own values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ladder {
+    /// The reference's α as a factor of the scene's α.
+    pub reference_alpha: f64,
+    /// The reference's tolerance as a factor of the scene's.
+    pub reference_tolerance: f64,
+    /// The reference's time-step fraction as a factor of the scene's.
+    pub reference_fraction: f64,
+    /// α rows, as factors of the scene's α (tolerance and time step at the reference).
+    pub alpha: Vec<f64>,
+    /// Tolerance rows, as factors of the scene's tolerance (α and time step at the reference).
+    pub tolerance: Vec<f64>,
+    /// Time-step rows, as factors of the scene's fraction (α and tolerance at the reference).
+    pub fraction: Vec<f64>,
+    /// Extra seeds at the reference setting (`seed+1` … `seed+N`), for the seed scatter.
+    pub seeds: u64,
+    /// Largest time-step fraction tried with linear contacts.
+    pub fraction_cap_linear: f64,
+    /// Largest time-step fraction tried with Hertz–Mindlin contacts.
+    pub fraction_cap_hertz: f64,
+    /// Scale `protocol.inertial_limit` together with `protocol.tolerance`.
+    pub scale_inertial_limit: bool,
+    /// Scale the step counts (`shrink_steps`, `growth_steps`, `max_steps`) with the time step so
+    /// that their simulated duration stays the scene's.
+    pub keep_physical_time: bool,
+    /// Points of the common mass-loss grid.
+    pub grid_points: usize,
+}
+
+impl Default for Ladder {
+    fn default() -> Self {
+        Self {
+            reference_alpha: 0.25,
+            reference_tolerance: 0.5,
+            reference_fraction: 0.5,
+            alpha: vec![0.5, 1.0, 2.0],
+            tolerance: vec![1.0, 3.0, 10.0],
+            fraction: vec![1.0, 1.6],
+            seeds: 2,
+            fraction_cap_linear: 0.5,
+            fraction_cap_hertz: 0.35,
+            scale_inertial_limit: true,
+            keep_physical_time: true,
+            grid_points: 40,
+        }
+    }
+}
+
+impl Ladder {
+    /// The short ladder for tests and CI: the reference, `alpha_x1`, `tol_x3`, `dt_x1` and
+    /// `seed+1` (this ladder's reference and other choices kept).
+    #[must_use]
+    pub fn quick(&self) -> Self {
+        Self {
+            alpha: vec![1.0],
+            tolerance: vec![3.0],
+            fraction: vec![1.0],
+            seeds: 1,
+            ..self.clone()
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let factors = [
+            self.reference_alpha,
+            self.reference_tolerance,
+            self.reference_fraction,
+        ];
+        let all = factors
+            .iter()
+            .chain(&self.alpha)
+            .chain(&self.tolerance)
+            .chain(&self.fraction);
+        for &f in all.chain([self.fraction_cap_linear, self.fraction_cap_hertz].iter()) {
+            ensure!(
+                f.is_finite() && f > 0.0,
+                "every ladder factor must be a positive number, got {f}"
+            );
+        }
+        ensure!(
+            self.grid_points >= 2,
+            "the mass-loss grid needs at least 2 points, got {}",
+            self.grid_points
+        );
+        Ok(())
+    }
+}
+
+/// Which factor a row varies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Factor {
+    /// The reference itself.
+    Reference,
+    /// The dissolution rate α (the stage size).
+    Alpha,
+    /// The equilibrium tolerance.
+    Tolerance,
+    /// The time-step fraction.
+    TimeStep,
+    /// Another seed at the reference setting.
+    Seed,
+}
+
+impl Factor {
+    /// Lower-case name (the CSV's `factor` column).
+    pub fn label(self) -> &'static str {
+        match self {
+            Factor::Reference => "reference",
+            Factor::Alpha => "alpha",
+            Factor::Tolerance => "tolerance",
+            Factor::TimeStep => "time_step",
+            Factor::Seed => "seed",
+        }
+    }
+}
+
+/// One rung of the ladder: the values it runs at and the `--set` overrides that give them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Setting {
+    /// Row name (`reference`, `alpha_x2`, `seed+1`, …); also the stem of its files.
+    pub name: String,
+    /// The factor it varies.
+    pub factor: Factor,
+    /// Dissolution rate constant α.
+    pub alpha: f64,
+    /// Unbalanced-force ratio limit.
+    pub tolerance: f64,
+    /// Inertial-number limit.
+    pub inertial_limit: f64,
+    /// Time-step fraction (or the fixed step in seconds when the scene fixes `time.dt`).
+    pub time_step: f64,
+    /// Seed.
+    pub seed: u64,
+    /// The run's `key=value` overrides (applied after the user's).
+    pub sets: Vec<String>,
+}
+
+/// The scene values the ladder is built on (after the user's overrides).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Base {
+    /// α.
+    pub alpha: f64,
+    /// `protocol.tolerance`.
+    pub tolerance: f64,
+    /// `protocol.inertial_limit`.
+    pub inertial_limit: f64,
+    /// `time.fraction` (or its default by contact law), or `time.dt` when `fixed_dt`.
+    pub time_step: f64,
+    /// The scene fixes the step (`time.dt`), so the ladder scales that instead of the fraction.
+    pub fixed_dt: bool,
+    /// Hertz–Mindlin contacts (a lower fraction cap).
+    pub hertz: bool,
+    /// Seed.
+    pub seed: u64,
+    /// `dissolution.max_stages`.
+    pub max_stages: u64,
+    /// `dissolution.shrink_steps`.
+    pub shrink_steps: u64,
+    /// `protocol.growth_steps`.
+    pub growth_steps: u64,
+    /// `protocol.max_steps`.
+    pub max_steps: u64,
+    /// `dissolution.stage_mass_loss`: stages sized by mass, which the α rows then scale.
+    pub stage_mass_loss: Option<f64>,
+}
+
+impl Base {
+    /// Read the values from a validated scene; the study needs the paper protocol and α > 0.
+    pub fn of(scene: &Scene) -> Result<Self> {
+        let Some(p) = scene.paper() else {
+            bail!(
+                "{}: a convergence study needs the paper protocol (protocol.kind = \"paper\"), not a free run",
+                scene.origin
+            )
+        };
+        let f = &scene.file;
+        let alpha = f.dissolution.alpha;
+        ensure!(
+            alpha > 0.0,
+            "{}: dissolution.alpha is {alpha}: a convergence study needs dissolution (α > 0)",
+            scene.origin
+        );
+        let (time_step, fixed_dt) = match f.time.dt {
+            Some(dt) => (dt, true),
+            None => (
+                f.time
+                    .fraction
+                    .unwrap_or_else(|| default_fraction(&f.material.law)),
+                false,
+            ),
+        };
+        Ok(Self {
+            alpha,
+            tolerance: p.tolerance,
+            inertial_limit: p.inertial_limit,
+            time_step,
+            fixed_dt,
+            hertz: matches!(f.material.law, ContactLaw::HertzMindlin { .. }),
+            seed: f.seed,
+            max_stages: f.dissolution.max_stages,
+            shrink_steps: f.dissolution.shrink_steps,
+            growth_steps: p.growth_steps,
+            max_steps: p.max_steps,
+            stage_mass_loss: f.dissolution.stage_mass_loss,
+        })
+    }
+}
+
+fn scale_steps(n: u64, ratio: f64) -> u64 {
+    ((n as f64 * ratio).round() as u64).max(1)
+}
+
+/// The values one rung runs at.
+#[derive(Clone, Copy, Debug)]
+struct Values {
+    alpha: f64,
+    tolerance: f64,
+    inertial_limit: f64,
+    time_step: f64,
+    seed: u64,
+}
+
+/// A rung before its overrides are written.
+struct Rung {
+    name: String,
+    factor: Factor,
+    values: Values,
+}
+
+impl Rung {
+    fn new(name: String, factor: Factor, values: Values) -> Self {
+        Self {
+            name,
+            factor,
+            values,
+        }
+    }
+
+    /// The setting of this rung on `base`, with the overrides that give its values.
+    fn setting(self, base: &Base, ladder: &Ladder) -> Setting {
+        let v = self.values;
+        Setting {
+            sets: overrides(base, ladder, &v),
+            name: self.name,
+            factor: self.factor,
+            alpha: v.alpha,
+            tolerance: v.tolerance,
+            inertial_limit: v.inertial_limit,
+            time_step: v.time_step,
+            seed: v.seed,
+        }
+    }
+}
+
+/// The `key=value` overrides that run the scene at `v`: the values themselves, the stage cap
+/// raised for smaller stages, and (with [`Ladder::keep_physical_time`]) the step counts scaled
+/// to keep their simulated duration.
+fn overrides(base: &Base, ladder: &Ladder, v: &Values) -> Vec<String> {
+    let dt_ratio = base.time_step / v.time_step;
+    let stage_ratio = base.alpha / v.alpha
+        * if ladder.keep_physical_time {
+            1.0
+        } else {
+            dt_ratio
+        };
+    let step_key = if base.fixed_dt {
+        "time.dt"
+    } else {
+        "time.fraction"
+    };
+    let mut sets = vec![
+        format!("dissolution.alpha={:?}", v.alpha),
+        format!("protocol.tolerance={:?}", v.tolerance),
+        format!("protocol.inertial_limit={:?}", v.inertial_limit),
+        format!("{step_key}={:?}", v.time_step),
+        format!("seed={}", v.seed),
+        format!(
+            "dissolution.max_stages={}",
+            base.max_stages
+                .max(scale_steps(base.max_stages, stage_ratio))
+        ),
+    ];
+    if let Some(m) = base.stage_mass_loss {
+        // Stages sized by mass: α only sets the stage size, through this key.
+        sets.push(format!(
+            "dissolution.stage_mass_loss={:?}",
+            m * v.alpha / base.alpha
+        ));
+    }
+    if ladder.keep_physical_time {
+        sets.push(format!(
+            "dissolution.shrink_steps={}",
+            scale_steps(base.shrink_steps, dt_ratio)
+        ));
+        sets.push(format!(
+            "protocol.growth_steps={}",
+            scale_steps(base.growth_steps, dt_ratio)
+        ));
+        sets.push(format!(
+            "protocol.max_steps={}",
+            scale_steps(base.max_steps, dt_ratio)
+        ));
+    }
+    sets
+}
+
+/// The largest time step tried: the contact law's fraction cap, none for a fixed step.
+fn time_step_cap(base: &Base, ladder: &Ladder) -> f64 {
+    if base.fixed_dt {
+        f64::INFINITY
+    } else if base.hertz {
+        ladder.fraction_cap_hertz
+    } else {
+        ladder.fraction_cap_linear
+    }
+}
+
+/// Every rung in report order, duplicates included; a note for each capped time step.
+fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Rung>> {
+    let cap = time_step_cap(base, ladder);
+    let inertial = |f: f64| {
+        if ladder.scale_inertial_limit {
+            base.inertial_limit * f
+        } else {
+            base.inertial_limit
+        }
+    };
+    let r = Values {
+        alpha: base.alpha * ladder.reference_alpha,
+        tolerance: base.tolerance * ladder.reference_tolerance,
+        inertial_limit: inertial(ladder.reference_tolerance),
+        time_step: (base.time_step * ladder.reference_fraction).min(cap),
+        seed: base.seed,
+    };
+    let mut all = vec![Rung::new("reference".into(), Factor::Reference, r)];
+    for &f in &ladder.alpha {
+        let v = Values {
+            alpha: base.alpha * f,
+            ..r
+        };
+        all.push(Rung::new(format!("alpha_x{f}"), Factor::Alpha, v));
+    }
+    for &f in &ladder.tolerance {
+        let v = Values {
+            tolerance: base.tolerance * f,
+            inertial_limit: inertial(f),
+            ..r
+        };
+        all.push(Rung::new(format!("tol_x{f}"), Factor::Tolerance, v));
+    }
+    for &f in &ladder.fraction {
+        let wanted = base.time_step * f;
+        if wanted > cap {
+            notes.push(format!(
+                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
+            ));
+        }
+        let v = Values {
+            time_step: wanted.min(cap),
+            ..r
+        };
+        all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
+    }
+    for k in 1..=ladder.seeds {
+        let seed = base
+            .seed
+            .checked_add(k)
+            .context("the scene's seed is too large to add the seed rows to")?;
+        all.push(Rung::new(
+            format!("seed+{k}"),
+            Factor::Seed,
+            Values { seed, ..r },
+        ));
+    }
+    Ok(all)
+}
+
+/// The rungs of `ladder` on `base`, in report order (reference, α, tolerance, time step,
+/// seeds), and notes on capped or dropped rungs. Pure.
+pub fn plan_ladder(base: &Base, ladder: &Ladder) -> Result<(Vec<Setting>, Vec<String>)> {
+    ladder.validate()?;
+    let mut notes = Vec::new();
+    let all = rungs(base, ladder, &mut notes)?;
+    let mut settings: Vec<Setting> = Vec::new();
+    for s in all.into_iter().map(|r| r.setting(base, ladder)) {
+        if let Some(same) = settings
+            .iter()
+            .find(|o| o.sets == s.sets || o.name == s.name)
+        {
+            notes.push(format!(
+                "{} is dropped: it runs the same as {}",
+                s.name, same.name
+            ));
+        } else {
+            settings.push(s);
+        }
+    }
+    Ok((settings, notes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::converge::test_support::close;
+
+    fn base(hertz: bool, fraction: f64) -> Base {
+        Base {
+            alpha: 2e-5,
+            tolerance: 1e-3,
+            inertial_limit: 2e-3,
+            time_step: fraction,
+            fixed_dt: false,
+            hertz,
+            seed: 7,
+            max_stages: 2000,
+            shrink_steps: 200,
+            growth_steps: 8000,
+            max_steps: 40000,
+            stage_mass_loss: None,
+        }
+    }
+
+    fn value(s: &Setting, key: &str) -> String {
+        let prefix = format!("{key}=");
+        s.sets
+            .iter()
+            .find_map(|x| x.strip_prefix(&prefix))
+            .unwrap_or_else(|| panic!("{} has no {key}: {:?}", s.name, s.sets))
+            .to_owned()
+    }
+
+    #[test]
+    fn the_default_ladder_varies_one_factor_at_a_time() {
+        let (s, notes) = plan_ladder(&base(false, 0.25), &Ladder::default()).expect("plan");
+        let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "reference",
+                "alpha_x0.5",
+                "alpha_x1",
+                "alpha_x2",
+                "tol_x1",
+                "tol_x3",
+                "tol_x10",
+                "dt_x1",
+                "dt_x1.6",
+                "seed+1",
+                "seed+2"
+            ]
+        );
+        assert!(notes.is_empty(), "{notes:?}");
+        let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
+        let r = by("reference");
+        assert!(
+            close(r.alpha, 5e-6)
+                && close(r.tolerance, 5e-4)
+                && close(r.inertial_limit, 1e-3)
+                && close(r.time_step, 0.125)
+        );
+        assert_eq!(value(r, "dissolution.alpha"), "5e-6");
+        assert_eq!(value(r, "time.fraction"), "0.125");
+        // Half the time step: twice the steps per stage, growth and cap; four times the stages.
+        assert_eq!(value(r, "dissolution.shrink_steps"), "400");
+        assert_eq!(value(r, "protocol.growth_steps"), "16000");
+        assert_eq!(value(r, "protocol.max_steps"), "80000");
+        assert_eq!(value(r, "dissolution.max_stages"), "8000");
+        let a = by("alpha_x1");
+        assert!(close(a.alpha, 2e-5) && close(a.tolerance, 5e-4) && close(a.time_step, 0.125));
+        assert_eq!(value(a, "dissolution.max_stages"), "2000");
+        let t = by("tol_x10");
+        assert!(
+            close(t.alpha, 5e-6)
+                && close(t.tolerance, 1e-2)
+                && close(t.inertial_limit, 2e-2)
+                && close(t.time_step, 0.125)
+        );
+        let d = by("dt_x1.6");
+        assert!(close(d.time_step, 0.4) && close(d.alpha, 5e-6) && close(d.tolerance, 5e-4));
+        assert_eq!(value(d, "dissolution.shrink_steps"), "125");
+        let sd = by("seed+2");
+        assert_eq!((sd.seed, value(sd, "seed")), (9, "9".to_owned()));
+        assert_eq!(sd.sets[..4], r.sets[..4]);
+    }
+
+    #[test]
+    fn time_steps_are_capped_and_duplicates_dropped() {
+        let (s, notes) = plan_ladder(&base(true, 0.3), &Ladder::default()).expect("plan");
+        let d = s.iter().find(|x| x.name == "dt_x1.6").expect("row");
+        assert!(close(d.time_step, 0.35), "Hertz cap: {d:?}");
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("dt_x1.6") && n.contains("capped")),
+            "{notes:?}"
+        );
+        let ladder = Ladder {
+            fraction: vec![1.0, 1.0],
+            ..Ladder::default()
+        };
+        let (s, notes) = plan_ladder(&base(false, 0.25), &ladder).expect("plan");
+        assert_eq!(s.iter().filter(|x| x.factor == Factor::TimeStep).count(), 1);
+        assert!(notes.iter().any(|n| n.contains("dropped")), "{notes:?}");
+        let fixed = Base {
+            fixed_dt: true,
+            time_step: 1e-6,
+            ..base(false, 0.0)
+        };
+        let (s, _) = plan_ladder(&fixed, &Ladder::default()).expect("plan");
+        let d = s.iter().find(|x| x.name == "dt_x1.6").expect("row");
+        assert_eq!(value(d, "time.dt"), format!("{:?}", 1e-6 * 1.6));
+        assert!(
+            plan_ladder(
+                &base(false, 0.25),
+                &Ladder {
+                    alpha: vec![0.0],
+                    ..Ladder::default()
+                }
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn with_stages_sized_by_mass_the_alpha_rows_scale_the_stage_mass() {
+        let by_mass = Base {
+            stage_mass_loss: Some(1e-3),
+            ..base(false, 0.25)
+        };
+        let (s, _) = plan_ladder(&by_mass, &Ladder::default()).expect("plan");
+        let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
+        assert_eq!(
+            value(by("reference"), "dissolution.stage_mass_loss"),
+            "0.00025"
+        );
+        assert_eq!(
+            value(by("alpha_x2"), "dissolution.stage_mass_loss"),
+            "0.002"
+        );
+        assert_eq!(
+            value(by("tol_x3"), "dissolution.stage_mass_loss"),
+            "0.00025"
+        );
+        let (plain, _) = plan_ladder(&base(false, 0.25), &Ladder::default()).expect("plan");
+        assert!(
+            plain
+                .iter()
+                .all(|x| !x.sets.iter().any(|k| k.contains("stage_mass_loss")))
+        );
+    }
+
+    #[test]
+    fn the_quick_ladder_has_five_rows() {
+        let (s, _) = plan_ladder(&base(false, 0.25), &Ladder::default().quick()).expect("plan");
+        let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]
+        );
+    }
+}
