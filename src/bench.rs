@@ -51,7 +51,8 @@ pub struct BenchResult {
     pub kinetic_energy: f64,
     /// Time step (s).
     pub dt: f64,
-    /// Per-stage seconds of the timed part: integrate, neighbours, contacts, walls.
+    /// Per-stage seconds of the timed part: integrate, neighbours, contacts, servo (the
+    /// counters of [`crate::world::StageTimes`]).
     pub stage_seconds: [f64; 4],
 }
 
@@ -109,7 +110,7 @@ fn bench_dim<D: Dim>(
             t.integrate - times0.integrate,
             t.neighbours - times0.neighbours,
             t.contacts - times0.contacts,
-            t.walls - times0.walls,
+            t.servo - times0.servo,
         ],
     })
 }

@@ -5,7 +5,7 @@
 //! ```text
 //! scene.toml ─parse─▶ scene::SceneFile ─validate─▶ scene::Scene ─build─▶ world::World<D>
 //!   protocol::Protocol: form → settle → compact (checkpoint) → dissolve in stages
-//!   world::World::step: kick+drift → neighbours → forces → kick → servo
+//!   world::World::step: kick+drift → neighbours → contacts → servo → gather+kick
 //!   report: per-stage metrics (measure::*) ─▶ metrics.csv, summary.json, record (Rerun .rrd)
 //! ```
 //!

@@ -209,7 +209,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 r.seconds
             );
             println!(
-                "stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} walls={w:.3}"
+                "stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} servo={w:.3}"
             );
             println!("particle_steps_per_s={:.4e}", r.particle_steps_per_s);
             Ok(ExitCode::SUCCESS)

@@ -46,10 +46,10 @@ fn paper_scene(
     radii: (f64, f64),
 ) -> String {
     let size = if dim == 2 {
-        let side = ((count as f64) * std::f64::consts::PI * radii.1.powi(2) / 0.55).sqrt();
+        let side = ((count as f64) * D2::grain_volume(radii.1) / 0.55).sqrt();
         format!("[{side:.5}, {side:.5}]")
     } else {
-        let side = ((count as f64) * 4.19 * radii.1.powi(3) / 0.35).cbrt();
+        let side = ((count as f64) * D3::grain_volume(radii.1) / 0.35).cbrt();
         format!("[{side:.5}, {side:.5}, {side:.5}]")
     };
     format!(

@@ -1,35 +1,41 @@
 //! Contact laws, damping and the time step.
 //!
 //! Each contact law is a named style chosen by the scene (`style = "linear"` or
-//! `style = "hertz_mindlin"`) with a pure single-pair function, [`pair_force`], that the step
-//! loop and the tests call alike (in the manner of LAMMPS's `pair_style` and `single()`).
+//! `style = "hertz_mindlin"`): a [`ContactStyle`] in a file of its own under `law/`, with a pure
+//! single-pair function, [`pair_force`], generic over the style, that the step loop and the tests
+//! call alike (in the manner of LAMMPS's `pair_style` and `single()`).
 
 pub mod contact;
+pub mod law;
 mod timestep;
 
-pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_law, pair_force_law_a};
-pub use timestep::{critical_time_step, rayleigh_time_step};
+pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_a};
+pub(crate) use law::with_style;
+pub use law::{
+    ContactStyle, HertzMindlin, HertzMindlinCoeffs, LawError, Linear, rayleigh_time_step,
+};
+pub use timestep::critical_time_step;
 
 use serde::{Deserialize, Serialize};
 
-/// The normal/tangential force law between grains (and between grains and walls).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "style", rename_all = "snake_case", deny_unknown_fields)]
+/// The normal/tangential force law between grains (and between grains and walls): one
+/// [`ContactStyle`] per variant, dispatched on by [`with_style!`] alone.
+#[derive(Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "style", rename_all = "snake_case")]
 pub enum ContactLaw {
-    /// Linear springs: F_n = k_n δ, incremental tangential spring k_s (REFERENCE §2).
-    Linear {
-        /// Normal stiffness (N/m).
-        kn: f64,
-        /// Tangential (shear) stiffness (N/m).
-        ks: f64,
-    },
-    /// Hertz normal force with Mindlin's no-slip tangential stiffness (REFERENCE §2).
-    HertzMindlin {
-        /// Shear modulus G of the grains (Pa).
-        shear_modulus: f64,
-        /// Poisson's ratio ν.
-        poisson: f64,
-    },
+    /// Linear springs: F_n = k_n δ, incremental tangential spring k_s.
+    Linear(Linear),
+    /// Hertz normal force F_n = 4/3 E* √R* δ^{3/2} with Mindlin's no-slip tangential stiffness
+    /// S_t = 8G* √(R* δ).
+    HertzMindlin(HertzMindlin),
+}
+
+/// Prints the style alone (`Linear { kn: …, ks: … }`), as the law printed before it was split
+/// into styles: checkpoint keys hash this text.
+impl std::fmt::Debug for ContactLaw {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        with_style!(self, s => std::fmt::Debug::fmt(s, f))
+    }
 }
 
 /// Dissipation: viscous dashpots at contacts and local non-viscous (Cundall) damping.
@@ -90,7 +96,7 @@ impl Material {
         Self {
             density: 2650.0,
             friction: 0.5,
-            law: ContactLaw::Linear { kn: 1e8, ks: 1e8 },
+            law: ContactLaw::Linear(Linear { kn: 1e8, ks: 1e8 }),
             damping: Damping::default(),
         }
     }
@@ -100,22 +106,11 @@ impl Material {
         Self {
             density: 2650.0,
             friction: 0.5,
-            law: ContactLaw::HertzMindlin {
+            law: ContactLaw::HertzMindlin(HertzMindlin {
                 shear_modulus: 2.9e9,
                 poisson: 0.3,
-            },
+            }),
             damping: Damping::default(),
-        }
-    }
-
-    /// Young's modulus E = 2G(1 + ν) for Hertz–Mindlin (None for the linear law).
-    pub fn young_modulus(&self) -> Option<f64> {
-        match self.law {
-            ContactLaw::HertzMindlin {
-                shear_modulus,
-                poisson,
-            } => Some(2.0 * shear_modulus * (1.0 + poisson)),
-            ContactLaw::Linear { .. } => None,
         }
     }
 }

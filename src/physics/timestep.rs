@@ -1,21 +1,17 @@
-//! Critical time steps (REFERENCE §3).
+//! Critical time steps.
 
-use super::{ContactLaw, Material};
+use super::{ContactStyle, Material, with_style};
 
-/// The stable time step for the smallest grain: `fraction · √(m_min / k)` for linear springs
-/// (the paper's Δt = 0.6√(m/K), with k the larger of k_n and k_s), or `fraction` times the
-/// Rayleigh step of the smallest grain for Hertz–Mindlin.
+/// The stable time step for the smallest grain, of mass `m_min` and radius `r_min`: the law's
+/// [`ContactStyle::critical_time_step`], Δt = f √(m_min / k) for linear springs (the paper's
+/// Δt = 0.6 √(m/K), k the larger of k_n and k_s) or f times the Rayleigh step
+/// π R √(ρ/G) / (0.1631 ν + 0.8766) of the smallest grain for Hertz–Mindlin, with f =
+/// `fraction`; a mass-proportional dashpot then caps it at 0.5 / max(γ_n, γ_t).
 ///
 /// `m_min` and `r_min` must be positive; callers floor them so a vanishing grain cannot drive
 /// the step to zero (see `protocol::dissolve`).
 pub fn critical_time_step(material: &Material, m_min: f64, r_min: f64, fraction: f64) -> f64 {
-    let mut dt = match material.law {
-        ContactLaw::Linear { kn, ks } => fraction * (m_min / kn.max(ks)).sqrt(),
-        ContactLaw::HertzMindlin {
-            shear_modulus,
-            poisson,
-        } => fraction * rayleigh_time_step(r_min, material.density, shear_modulus, poisson),
-    };
+    let mut dt = with_style!(material.law, s => s.critical_time_step(material.density, m_min, r_min, fraction));
     // A mass-proportional dashpot is explicit too: keep γ Δt well below 2.
     let gamma = material.damping.gamma_n.max(material.damping.gamma_t);
     if gamma > 0.0 {
@@ -24,14 +20,10 @@ pub fn critical_time_step(material: &Material, m_min: f64, r_min: f64, fraction:
     dt
 }
 
-/// Rayleigh time step Δt_R = πR√(ρ/G) / (0.1631ν + 0.8766).
-pub fn rayleigh_time_step(r: f64, density: f64, shear_modulus: f64, poisson: f64) -> f64 {
-    std::f64::consts::PI * r * (density / shear_modulus).sqrt() / (0.1631 * poisson + 0.8766)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::physics::rayleigh_time_step;
 
     #[test]
     fn paper_2d_step_is_point_six_root_m_over_k() {

@@ -3,17 +3,13 @@
 use super::generate::{Rng, random_placement};
 use super::{GrainInit, GrainsSpec, Scene, SceneError, wall_indices};
 use crate::math::{Dim, VectorOps};
-use crate::physics::{ContactLaw, critical_time_step};
+use crate::physics::{ContactLaw, ContactStyle, critical_time_step, with_style};
 use crate::world::{Side, Wall, WallMode, World};
 
-/// Default time-step fraction of each law (see [`World::update_time_step`]).
+/// Default time-step fraction of each law, [`ContactStyle::default_fraction`] (see
+/// [`World::update_time_step`]).
 pub fn default_fraction(law: &ContactLaw) -> f64 {
-    match law {
-        // The paper's Δt = 0.6 √(m/K) uses PFC's particle stiffness K, the sum of the grain's
-        // contact stiffnesses (≈ 5–6 k in a dense packing): ≈ 0.25 √(m/k) per contact.
-        ContactLaw::Linear { .. } => 0.25,
-        ContactLaw::HertzMindlin { .. } => 0.2,
-    }
+    with_style!(law, s => s.default_fraction())
 }
 
 impl Scene {

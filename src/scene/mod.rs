@@ -14,7 +14,7 @@ pub use generate::{GrainInit, Rng, read_csv};
 
 use std::path::{Path, PathBuf};
 
-use crate::physics::ContactLaw;
+use crate::physics::{ContactStyle, with_style};
 
 /// What was wrong with a scene, and where.
 #[derive(Debug, thiserror::Error)]
@@ -197,19 +197,8 @@ impl Scene {
         let mat = &f.material;
         positive("material.density", mat.density)?;
         in_range("material.friction", mat.friction, 0.0, 100.0)?;
-        match mat.law {
-            ContactLaw::Linear { kn, ks } => {
-                positive("material.law.kn", kn)?;
-                positive("material.law.ks", ks)?;
-            }
-            ContactLaw::HertzMindlin {
-                shear_modulus,
-                poisson,
-            } => {
-                positive("material.law.shear_modulus", shear_modulus)?;
-                in_range("material.law.poisson", poisson, 0.0, 0.499)?;
-            }
-        }
+        with_style!(mat.law, s => s.validate())
+            .map_err(|e| self.err(&format!("material.law.{}", e.key), e.message))?;
         let d = &mat.damping;
         if !(d.restitution > 0.0 && d.restitution <= 1.0) {
             return Err(self.err(

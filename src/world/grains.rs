@@ -81,13 +81,6 @@ impl<D: Dim> Grains<D> {
         };
     }
 
-    /// Recompute every grain's mass and inertia (after radii changed).
-    pub fn update_masses(&mut self, density: f64) {
-        for k in 0..self.len() {
-            self.update_mass(k, density);
-        }
-    }
-
     /// Set the blocked-rotation flag of grain `k` (and its inertia).
     pub fn set_blocked(&mut self, k: usize, blocked: bool, density: f64) {
         self.rot_blocked[k] = blocked;
@@ -131,10 +124,5 @@ impl<D: Dim> Grains<D> {
             }
         }
         e
-    }
-
-    /// Total solid volume (m³; m² × 1 m in 2D).
-    pub fn solid_volume(&self) -> f64 {
-        self.radius.iter().map(|&r| D::grain_volume(r)).sum()
     }
 }

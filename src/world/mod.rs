@@ -1,7 +1,8 @@
 //! The simulated system: grains, walls, the contact list and the time step.
 //!
-//! [`World::step`] advances one time step (velocity Verlet); see `step.rs` for its stages.
+//! [`World::step`] advances one time step (velocity Verlet); see `step/mod.rs` for its stages.
 
+mod energy;
 mod grains;
 mod health;
 mod neighbours;
@@ -50,17 +51,21 @@ pub struct WallContact {
     pub overlap: f64,
 }
 
-/// Wall-clock time spent in each stage of the step since the world was made (s).
+/// Wall-clock time spent in each stage of the step since the world was made (s), one counter
+/// per stage (see `step/mod.rs` for the stages).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
-    /// Integration (both half kicks and the drift).
+    /// Stages 1 and 5, the per-grain passes: the half kicks (with local damping), the drift,
+    /// the reset of each grain's force to its weight, the gather of the forces of pairs that
+    /// cross blocks, and the advance of moving and servo walls.
     pub integrate: f64,
-    /// Neighbour-list checks and rebuilds.
+    /// Stage 2: neighbour-list checks and rebuilds (grain pairs and grain–wall pairs).
     pub neighbours: f64,
-    /// Grain–grain contact forces.
+    /// Stage 3: grain–grain and grain–wall contact forces (one pass over the blocks computes
+    /// both) and each wall's sums of force and stiffness.
     pub contacts: f64,
-    /// Walls, servo, body forces and damping.
-    pub walls: f64,
+    /// Stage 4: the servo walls' velocities from the stress they measured.
+    pub servo: f64,
 }
 
 /// The whole simulated system.

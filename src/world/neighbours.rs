@@ -165,12 +165,6 @@ impl<D: Dim> PairList<D> {
         self.cross_start = count;
         self.cross_pairs = cross;
     }
-
-    /// Whether pair `p` crosses into a later block.
-    #[inline]
-    pub fn is_cross(&self, p: usize) -> bool {
-        self.i[p] as usize / self.block != self.j[p] as usize / self.block
-    }
 }
 
 /// Copy per-pair state from an old sorted pair list to a new one (zero for new pairs).

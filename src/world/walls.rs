@@ -13,7 +13,8 @@ pub enum WallMode {
         /// Velocity along the axis.
         velocity: f64,
     },
-    /// Servo-controlled to hold a normal stress (Pa; REFERENCE §4).
+    /// Servo-controlled to hold a normal stress (Pa): each step the wall moves at
+    /// v = a A (σ_target − σ) / (k_sum Δt) towards the grains, capped (see `step/servo.rs`).
     Servo {
         /// Target compressive stress on the wall.
         stress: f64,
