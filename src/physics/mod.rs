@@ -19,7 +19,7 @@ pub use timestep::critical_time_step;
 use serde::{Deserialize, Serialize};
 
 /// The normal/tangential force law between grains (and between grains and walls): one
-/// [`ContactStyle`] per variant, dispatched on by [`with_style!`] alone.
+/// [`ContactStyle`] per variant, dispatched on by `with_style!` alone.
 #[derive(Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "style", rename_all = "snake_case")]
 pub enum ContactLaw {

@@ -8,9 +8,9 @@
 //! Coulomb cap, the dashpots' use) is in [`super::contact`], generic over the style and
 //! monomorphised, so the hot loop carries no branch on the law.
 //!
-//! The scene's [`ContactLaw`] names a style; [`with_style!`] is the one place that dispatches
+//! The scene's [`ContactLaw`] names a style; `with_style!` is the one place that dispatches
 //! on it. Adding a law means a file here (a struct implementing [`ContactStyle`]), a variant of
-//! [`ContactLaw`] holding it and one arm in [`with_style!`].
+//! [`ContactLaw`] holding it and one arm in `with_style!`.
 
 mod hertz_mindlin;
 mod linear;
