@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 
 use crate::math::{D2, D3, Dim};
-use crate::protocol::{Checkpoint, Phase, Progress, Protocol, checkpoint_key, checkpoint_path};
+use crate::protocol::{
+    Checkpoint, Event, Level, Phase, Progress, Protocol, checkpoint_key, checkpoint_path,
+};
 use crate::record::{EventLevel, Recorder, SetupData, StageData};
 use crate::report::{MetricsWriter, StageReport, Summary, Wants};
 use crate::scene::{Scene, build_world};
@@ -97,10 +99,10 @@ impl<D: Dim> Session<D> {
                 let mut w = build_world::<D>(&protocol.scene, None)?;
                 if c.restore(&mut w).is_ok() {
                     protocol.resume_compacted(w);
-                    protocol.events.push(format!(
+                    protocol.events.push(Event::info(format!(
                         "formation and compaction taken from the checkpoint {}",
                         path.display()
-                    ));
+                    )));
                     from_checkpoint = true;
                 }
             }
@@ -131,7 +133,7 @@ impl<D: Dim> Session<D> {
         let mut s = s;
         // Resumed from a checkpoint, dissolution has just begun: report stage 0 now, before any
         // step (a fresh run reports it at the phase change).
-        if s.protocol.phase == Phase::Dissolving && s.protocol.stage == 0 {
+        if s.protocol.phase() == Phase::Dissolving && s.protocol.stage == 0 {
             s.flush_events()?;
             s.report_stage()?;
         }
@@ -220,7 +222,7 @@ impl<D: Dim> Session<D> {
 
     /// Whether the protocol has finished.
     pub fn finished(&self) -> bool {
-        self.protocol.phase == Phase::Done
+        self.protocol.phase() == Phase::Done
     }
 
     /// Run up to `budget` steps, then report a stage if one ended.
@@ -234,11 +236,11 @@ impl<D: Dim> Session<D> {
             }
         }
         let stage_end = progress == Progress::StageDone
-            || (self.protocol.phase == Phase::Dissolving && self.protocol.stage == 0)
-            || (progress == Progress::Finished && self.protocol.phase == Phase::Done);
+            || (self.protocol.phase() == Phase::Dissolving && self.protocol.stage == 0)
+            || (progress == Progress::Finished && self.protocol.phase() == Phase::Done);
         if stage_end
             && self.reported != Some(self.protocol.stage)
-            && self.protocol.phase != Phase::Unloading
+            && self.protocol.phase() != Phase::Unloading
         {
             self.report_stage()?;
         }
@@ -252,28 +254,29 @@ impl<D: Dim> Session<D> {
         let path = checkpoint_path(&self.protocol.scene);
         let c = Checkpoint::capture(w.as_ref(), checkpoint_key(&self.protocol.scene));
         match c.save(&path) {
-            Ok(()) => self
-                .protocol
-                .events
-                .push(format!("compacted packing saved to {}", path.display())),
-            Err(e) => self.protocol.events.push(format!(
+            Ok(()) => self.protocol.events.push(Event::info(format!(
+                "compacted packing saved to {}",
+                path.display()
+            ))),
+            Err(e) => self.protocol.events.push(Event::warning(format!(
                 "warning: could not save the checkpoint {}: {e}",
                 path.display()
-            )),
+            ))),
         }
     }
 
     fn flush_events(&mut self) -> Result<()> {
         for e in std::mem::take(&mut self.protocol.events) {
             if let Some(rec) = &self.recorder {
-                let level = if e.starts_with("warning") {
-                    EventLevel::Warning
-                } else {
-                    EventLevel::Info
+                // A watchdog stop has always gone to the event log at the info level: the
+                // recording's reader learns of it from the text and the run's failure.
+                let level = match e.level {
+                    Level::Warning => EventLevel::Warning,
+                    Level::Info | Level::Error => EventLevel::Info,
                 };
-                rec.log_event(&e, level)?;
+                rec.log_event(&e.text, level)?;
             }
-            self.log.push(e);
+            self.log.push(e.text);
         }
         Ok(())
     }
@@ -290,7 +293,7 @@ impl<D: Dim> Session<D> {
         };
         self.last_steps = steps;
         self.last_wall = wall;
-        let last = p.phase == Phase::Done;
+        let last = p.phase() == Phase::Done;
         let logging = self
             .recorder
             .as_ref()
@@ -317,10 +320,10 @@ impl<D: Dim> Session<D> {
             .update(&report.metrics, report.band.as_ref(), &report.bands);
         self.summary.capped_stages = p.capped_stages;
         if first_band {
-            self.protocol.events.push(format!(
+            self.protocol.events.push(Event::info(format!(
                 "shear band detected at ΔM/M0 = {:.3}: {:.0}° from the horizontal, {:.1} grains thick",
                 report.metrics.mass_loss, report.metrics.band_angle_deg, report.metrics.band_thickness_grains
-            ));
+            )));
             self.flush_events()?;
         }
         if logging {
@@ -434,7 +437,7 @@ fn run_dim<D: Dim>(
             }
             printed = s.log.len();
             let p = &s.protocol;
-            if p.phase == Phase::Dissolving || p.phase == Phase::Done {
+            if p.phase() == Phase::Dissolving || p.phase() == Phase::Done {
                 bar.set_position(((p.mass_loss() / target).clamp(0.0, 1.0) * 1000.0) as u64);
                 let k0 = s.last.as_ref().map_or(f64::NAN, |r| r.metrics.k0);
                 bar.set_message(format!(
@@ -444,7 +447,7 @@ fn run_dim<D: Dim>(
                     k0
                 ));
             } else {
-                bar.set_message(format!("{} — step {}", p.phase.label(), p.world.steps));
+                bar.set_message(format!("{} — step {}", p.phase().label(), p.world.steps));
                 bar.tick();
             }
             if progress == Progress::Finished || s.finished() {

@@ -215,7 +215,7 @@ fn run_case<D: Dim>(scene: Scene, budget_steps: u64) -> (String, bool, f64, f64)
         Err(e) => return (format!("stopped with a clear error: {e}"), true, 0.0, 0.0),
     };
     let mut steps = 0;
-    while p.phase != Phase::Done && steps < budget_steps {
+    while p.phase() != Phase::Done && steps < budget_steps {
         p.advance(1000);
         steps += 1000;
     }
@@ -236,11 +236,11 @@ fn run_case<D: Dim>(scene: Scene, budget_steps: u64) -> (String, bool, f64, f64)
             ml,
         );
     }
-    if p.phase != Phase::Done {
+    if p.phase() != Phase::Done {
         return (
             format!(
                 "did not finish within {budget_steps} steps (stuck in {})",
-                p.phase.label()
+                p.phase().label()
             ),
             false,
             max_ratio,

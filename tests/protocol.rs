@@ -41,12 +41,12 @@ max_shrink_fraction = 5e-3
 
 fn run_to(p: &mut Protocol<D2>, phase: Phase) {
     for _ in 0..10_000 {
-        if p.phase == phase {
+        if p.phase() == phase {
             return;
         }
         p.advance(1000);
     }
-    panic!("never reached {phase:?}, stuck in {:?}", p.phase);
+    panic!("never reached {phase:?}, stuck in {:?}", p.phase());
 }
 
 #[test]
@@ -96,7 +96,7 @@ fn a_small_scene_reaches_its_target_with_quasi_static_stages() {
     let tol = p.params().tolerance;
     for _ in 0..100_000 {
         match p.advance(1000) {
-            Progress::StageDone if p.phase == Phase::Dissolving || p.phase == Phase::Done => {
+            Progress::StageDone if p.phase() == Phase::Dissolving || p.phase() == Phase::Done => {
                 stages += 1;
                 let b = p.world.balance(1e5);
                 assert!(
@@ -109,11 +109,11 @@ fn a_small_scene_reaches_its_target_with_quasi_static_stages() {
             Progress::Finished => break,
             _ => {}
         }
-        if p.phase == Phase::Done {
+        if p.phase() == Phase::Done {
             break;
         }
     }
-    assert_eq!(p.phase, Phase::Done);
+    assert_eq!(p.phase(), Phase::Done);
     assert!(p.mass_loss() >= 0.03, "mass loss {}", p.mass_loss());
     assert!(stages >= 3, "{stages} stages");
     assert_eq!(
@@ -219,7 +219,7 @@ fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     let (sv, _) = wall_stresses(&p);
     assert!((sv / (0.5 * p.world.wall_stress(bottom)) - 1.0).abs() < 1e-12);
     let mut losses = vec![p.mass_loss()];
-    while p.phase != Phase::Done {
+    while p.phase() != Phase::Done {
         if p.advance(1000) == Progress::StageDone {
             losses.push(p.mass_loss());
             assert!(p.last_stage_time > 0.0, "stage {}: τ = 0", p.stage);
@@ -249,7 +249,7 @@ fn a_strain_window_measures_from_the_stage_that_far_back() {
     assert_eq!(p.strain_reference(), p.ref_pos.as_slice());
     // (mass loss, positions) at the start and at the end of every stage.
     let mut ends = vec![(0.0, p.world.grains.pos.clone())];
-    while p.phase != Phase::Done {
+    while p.phase() != Phase::Done {
         if matches!(p.advance(1000), Progress::StageDone) {
             ends.push((p.mass_loss(), p.world.grains.pos.clone()));
             let now = p.mass_loss();
@@ -274,7 +274,7 @@ fn a_strain_window_measures_from_the_stage_that_far_back() {
     );
     // Without a window the reference stays at the start of dissolution.
     let mut q = Protocol::<D2>::new(small(&["dissolution.target_mass_loss=0.01"])).expect("builds");
-    while q.phase != Phase::Done {
+    while q.phase() != Phase::Done {
         q.advance(1000);
     }
     assert_eq!(q.strain_reference(), q.ref_pos.as_slice());

@@ -183,10 +183,10 @@ impl LiveSimulation for PsdemSim {
         }
         let (progress, phase, steps) = with_session!(&mut self.session, s => {
             let p = s.advance(max_steps)?;
-            if s.protocol.phase != Phase::Dissolving && s.protocol.phase != Phase::Done && s.protocol.world.steps % 4000 < max_steps {
+            if s.protocol.phase() != Phase::Dissolving && s.protocol.phase() != Phase::Done && s.protocol.world.steps % 4000 < max_steps {
                 s.log_preview()?;
             }
-            (p, s.protocol.phase, s.protocol.world.steps * s.protocol.world.grains.len() as u64)
+            (p, s.protocol.phase(), s.protocol.world.steps * s.protocol.world.grains.len() as u64)
         });
         let dt = self.last_clock.elapsed().as_secs_f64();
         if dt > 0.5 {
@@ -207,22 +207,22 @@ impl LiveSimulation for PsdemSim {
         with_session!(&self.session, s => {
             let p = &s.protocol;
             let last = s.last.as_ref().map(|r| &r.metrics);
-            let message = match p.phase {
+            let message = match p.phase() {
                 Phase::Forming | Phase::Settling | Phase::Compacting | Phase::Unloading => Some(format!(
-                    "forming a new packing: {} ({} steps)", p.phase.label(), p.world.steps
+                    "forming a new packing: {} ({} steps)", p.phase().label(), p.world.steps
                 )),
                 _ => p.failure.clone(),
             };
             Readout {
                 stage: p.stage,
-                phase: p.phase.label().to_owned(),
+                phase: p.phase().label().to_owned(),
                 mass_loss: p.mass_loss(),
                 k0: last.map_or(f64::NAN, |m| m.k0),
                 porosity: last.map_or(f64::NAN, |m| m.porosity),
                 particle_steps_per_s: self.pss,
                 running: self.running,
                 message,
-                done: p.phase == Phase::Done,
+                done: p.phase() == Phase::Done,
             }
         })
     }

@@ -1,4 +1,6 @@
-//! The paper's quasi-static criteria (REFERENCE §5): unbalanced-force ratio and inertial number.
+//! The paper's quasi-static criteria: the unbalanced-force ratio, mean |net force on a grain| /
+//! mean |contact force|, and the inertial number I = v_rms √(ρ/p) (I = γ̇ d √(ρ/p) with
+//! γ̇ = v_rms / d), p being the confining pressure.
 
 use crate::math::{Dim, VectorOps};
 use crate::world::World;
