@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use crate::math::{D2, D3, Dim};
+use crate::math::{Dim, DimJob};
 use crate::scene::{Scene, build_world, read_csv};
 use crate::world::World;
 
@@ -59,17 +59,33 @@ pub struct BenchResult {
 /// Run the benchmark.
 pub fn bench(scene: &Scene, opts: &BenchOptions) -> Result<BenchResult> {
     let rows = match &opts.grains {
-        Some(p) => Some(read_csv(p, scene.file.dim as usize).map_err(anyhow::Error::msg)?),
+        Some(p) => Some(read_csv(p, scene.dimension().number()).map_err(anyhow::Error::msg)?),
         None => None,
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads.max(1))
         .build()
         .context("cannot start the thread pool")?;
-    pool.install(|| match scene.file.dim {
-        2 => bench_dim::<D2>(scene, rows.as_deref(), opts),
-        _ => bench_dim::<D3>(scene, rows.as_deref(), opts),
-    })
+    let job = BenchJob {
+        scene,
+        rows: rows.as_deref(),
+        opts,
+    };
+    pool.install(|| scene.dimension().dispatch(job))
+}
+
+/// [`bench_dim`]'s arguments, for [`Dimension::dispatch`](crate::math::Dimension::dispatch).
+struct BenchJob<'a> {
+    scene: &'a Scene,
+    rows: Option<&'a [[f64; 4]]>,
+    opts: &'a BenchOptions,
+}
+
+impl DimJob for BenchJob<'_> {
+    type Output = Result<BenchResult>;
+    fn run<D: Dim>(self) -> Result<BenchResult> {
+        bench_dim::<D>(self.scene, self.rows, self.opts)
+    }
 }
 
 fn bench_dim<D: Dim>(

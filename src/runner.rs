@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
-use crate::math::{D2, D3, Dim};
+use crate::math::{Dim, DimJob};
 use crate::protocol::{
     Checkpoint, Event, Level, Phase, Progress, Protocol, checkpoint_key, checkpoint_path,
 };
@@ -326,39 +326,37 @@ impl<D: Dim> Session<D> {
             )));
             self.flush_events()?;
         }
-        if logging {
-            if let Some(rec) = &self.recorder {
-                let p = &self.protocol;
-                let scalars = report.metrics.plot_scalars();
-                let hists: Vec<(&str, &crate::measure::Histogram)> = [
-                    ("radius", report.radius_hist.as_ref()),
-                    ("normal_force", report.force_hist.as_ref()),
-                ]
-                .into_iter()
-                .filter_map(|(n, h)| h.map(|h| (n, h)))
+        if logging && let Some(rec) = &self.recorder {
+            let p = &self.protocol;
+            let scalars = report.metrics.plot_scalars();
+            let hists: Vec<(&str, &crate::measure::Histogram)> = [
+                ("radius", report.radius_hist.as_ref()),
+                ("normal_force", report.force_hist.as_ref()),
+            ]
+            .into_iter()
+            .filter_map(|(n, h)| h.map(|h| (n, h)))
+            .collect();
+            let polar: Vec<(&str, &[f64])> = report
+                .polar
+                .iter()
+                .map(|(n, v)| (*n, v.as_slice()))
                 .collect();
-                let polar: Vec<(&str, &[f64])> = report
-                    .polar
-                    .iter()
-                    .map(|(n, v)| (*n, v.as_slice()))
-                    .collect();
-                rec.log_stage(&StageData {
-                    stage: p.stage + self.stage_offset,
-                    sim_time: p.world.time,
-                    grains: &p.world.grains,
-                    walls: &p.world.walls,
-                    contacts: &report.contacts,
-                    ref_pos: (p.strain_reference().len() == p.world.grains.len())
-                        .then_some(p.strain_reference()),
-                    strain: report.strain.as_ref(),
-                    circles: &report.circles,
-                    scalars: &scalars,
-                    histograms: &hists,
-                    polar: &polar,
-                    bounds: p.world.bounds(),
-                })?;
-                rec.flush()?;
-            }
+            rec.log_stage(&StageData {
+                stage: p.stage + self.stage_offset,
+                sim_time: p.world.time,
+                grains: &p.world.grains,
+                walls: &p.world.walls,
+                contacts: &report.contacts,
+                ref_pos: (p.strain_reference().len() == p.world.grains.len())
+                    .then_some(p.strain_reference()),
+                strain: report.strain.as_ref(),
+                circles: &report.circles,
+                scalars: &scalars,
+                histograms: &hists,
+                polar: &polar,
+                bounds: p.world.bounds(),
+            })?;
+            rec.flush()?;
         }
         self.last = Some(report);
         Ok(())
@@ -393,10 +391,40 @@ pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary
         .num_threads(threads)
         .build()
         .context("cannot start the thread pool")?;
-    pool.install(|| match scene.file.dim {
-        2 => run_dim::<D2>(scene, recorder, metrics, opts, &outputs, stop),
-        _ => run_dim::<D3>(scene, recorder, metrics, opts, &outputs, stop),
+    pool.install(|| {
+        scene.dimension().dispatch(RunJob {
+            scene,
+            recorder,
+            metrics,
+            opts,
+            outputs: &outputs,
+            stop,
+        })
     })
+}
+
+/// [`run_dim`]'s arguments, for [`Dimension::dispatch`](crate::math::Dimension::dispatch).
+struct RunJob<'a> {
+    scene: Scene,
+    recorder: Option<Recorder>,
+    metrics: MetricsWriter,
+    opts: &'a RunOptions,
+    outputs: &'a Outputs,
+    stop: &'a AtomicBool,
+}
+
+impl DimJob for RunJob<'_> {
+    type Output = Result<Summary>;
+    fn run<D: Dim>(self) -> Result<Summary> {
+        run_dim::<D>(
+            self.scene,
+            self.recorder,
+            self.metrics,
+            self.opts,
+            self.outputs,
+            self.stop,
+        )
+    }
 }
 
 fn run_dim<D: Dim>(

@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::math::{D2, D3, Dim};
+use crate::math::{D2, D3, Dim, DimJob};
 use crate::protocol::{Phase, Protocol};
 use crate::scene::Scene;
 
@@ -30,7 +30,6 @@ pub struct CaseResult {
 
 struct Case {
     name: &'static str,
-    dim: u8,
     body: String,
     /// The scene must be rejected with a message (true) or must run (false).
     expect_error: bool,
@@ -70,7 +69,6 @@ fn cases(n: usize) -> Vec<Case> {
         // more steps (the same physical growth rate) and α is raised to keep stages comparable.
         Case {
             name: "stiff linear kn = 1e12 N/m (2D)",
-            dim: 2,
             body: paper_scene(
                 2,
                 n,
@@ -85,7 +83,6 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "stiff Hertz G = 1e12 Pa (3D)",
-            dim: 3,
             body: paper_scene(
                 3,
                 n / 2,
@@ -100,7 +97,6 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "alpha x1000 (2D)",
-            dim: 2,
             body: paper_scene(
                 2,
                 n,
@@ -114,7 +110,6 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "beta = 2 under 100 kPa (2D)",
-            dim: 2,
             body: paper_scene(
                 2,
                 n,
@@ -128,7 +123,6 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "dissolve to zero radius (2D)",
-            dim: 2,
             body: paper_scene(
                 2,
                 n,
@@ -142,7 +136,6 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "size ratio growing past 10 (2D)",
-            dim: 2,
             body: paper_scene(
                 2,
                 n,
@@ -156,25 +149,21 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "friction 0 (2D)",
-            dim: 2,
             body: paper_scene(2, n, &lin("1e8"), 0.0, "", diss, mm),
             expect_error: false,
         },
         Case {
             name: "friction 10 (2D)",
-            dim: 2,
             body: paper_scene(2, n, &lin("1e8"), 10.0, "", diss, mm),
             expect_error: false,
         },
         Case {
             name: "HR = 100 % (2D)",
-            dim: 2,
             body: paper_scene(2, n, &lin("1e8"), 0.5, "hr = 1.0", diss, mm),
             expect_error: false,
         },
         Case {
             name: "HR = 100 % (3D)",
-            dim: 3,
             body: paper_scene(
                 3,
                 n / 2,
@@ -188,25 +177,35 @@ fn cases(n: usize) -> Vec<Case> {
         },
         Case {
             name: "single grain (2D)",
-            dim: 2,
             body: paper_scene(2, 1, &lin("1e8"), 0.5, "", diss, mm),
             expect_error: false,
         },
         Case {
             name: "empty box (3D)",
-            dim: 3,
             body: paper_scene(3, 0, &hertz("2.9e9"), 0.5, "", diss, mm)
                 .replace("[0.00000, 0.00000, 0.00000]", "[0.01, 0.01, 0.01]"),
             expect_error: false,
         },
         Case {
             name: "more grains than fit (2D)",
-            dim: 2,
             body: paper_scene(2, n, &lin("1e8"), 0.5, "", diss, mm)
                 .replace("count = ", "count = 9"),
             expect_error: true,
         },
     ]
+}
+
+/// [`run_case`]'s arguments, for [`Dimension::dispatch`](crate::math::Dimension::dispatch).
+struct CaseJob {
+    scene: Scene,
+    budget_steps: u64,
+}
+
+impl DimJob for CaseJob {
+    type Output = (String, bool, f64, f64);
+    fn run<D: Dim>(self) -> Self::Output {
+        run_case::<D>(self.scene, self.budget_steps)
+    }
 }
 
 fn run_case<D: Dim>(scene: Scene, budget_steps: u64) -> (String, bool, f64, f64) {
@@ -284,8 +283,10 @@ pub fn stress_test(grains: usize, budget_steps: u64) -> Vec<CaseResult> {
         let scene = Scene::from_str(&case.body, case.name, PathBuf::new(), "stress", &[]);
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match scene {
             Err(e) => (format!("rejected with a clear error: {e}"), true, 0.0, 0.0),
-            Ok(s) if case.dim == 2 => run_case::<D2>(s, budget_steps),
-            Ok(s) => run_case::<D3>(s, budget_steps),
+            Ok(scene) => scene.dimension().dispatch(CaseJob {
+                scene,
+                budget_steps,
+            }),
         }));
         let (outcome, mut handled, ratio, ml) =
             result.unwrap_or_else(|_| ("panicked".into(), false, f64::NAN, 0.0));

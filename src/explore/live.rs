@@ -10,24 +10,117 @@ use anyhow::{Context, Result};
 
 use super::panel::{Command, Controls, Readout};
 use super::sim::LiveSimulation;
-use crate::math::{D2, D3};
+use crate::math::{Dim, DimJob};
 use crate::protocol::{Boundary, Phase, Progress};
 use crate::record::{EventLevel, Recorder};
 use crate::runner::Session;
 use crate::scene::{GrainsSpec, PRESETS, ProtocolSpec, Scene, find_scene};
 
-enum AnySession {
-    D2(Box<Session<D2>>),
-    D3(Box<Session<D3>>),
+/// A session's world is previewed (grains logged) every this many steps while a packing forms.
+const PREVIEW_EVERY_STEPS: u64 = 4000;
+
+/// What the explorer asks of a [`Session`], whatever its dimension.
+trait DimSession: Send {
+    /// Log `text` to the recording's event log.
+    fn log_info(&self, text: &str);
+    /// Dissolution stages completed.
+    fn stage(&self) -> u64;
+    /// Number this session's stages from `offset` on the recording's timeline.
+    fn set_stage_offset(&mut self, offset: u64);
+    /// Restart dissolution from the compacted packing in memory; false when it does not fit.
+    fn restart_from_packing(&mut self, hr: f64, boundary: Boundary, offset: u64) -> bool;
+    /// The current HR and boundary.
+    fn hr_boundary(&self) -> (f64, Boundary);
+    /// The current α and β.
+    fn alpha_beta(&self) -> (f64, f64);
+    /// Set α (from the next stage).
+    fn set_alpha(&mut self, alpha: f64);
+    /// Set β (from the next stage; clamped to [1, 2]).
+    fn set_beta(&mut self, beta: f64);
+    /// Advance up to `max_steps` steps: what happened, the phase now, particle-steps so far.
+    fn advance_live(&mut self, max_steps: u64) -> Result<(Progress, Phase, u64)>;
+    /// The panel's readout (the simulation speed and run state come from the caller).
+    fn readout(&self, particle_steps_per_s: f64, running: bool) -> Readout;
 }
 
-macro_rules! with_session {
-    ($s:expr, $v:ident => $body:expr) => {
-        match $s {
-            AnySession::D2($v) => $body,
-            AnySession::D3($v) => $body,
+impl<D: Dim> DimSession for Session<D> {
+    fn log_info(&self, text: &str) {
+        if let Some(r) = &self.recorder {
+            let _ = r.log_event(text, EventLevel::Info);
         }
-    };
+    }
+
+    fn stage(&self) -> u64 {
+        self.protocol.stage
+    }
+
+    fn set_stage_offset(&mut self, offset: u64) {
+        self.stage_offset = offset;
+    }
+
+    fn restart_from_packing(&mut self, hr: f64, boundary: Boundary, offset: u64) -> bool {
+        let ok = self.protocol.restart_dissolution(hr, boundary);
+        if ok {
+            self.stage_offset = offset;
+            self.reset_outputs();
+        }
+        ok
+    }
+
+    fn hr_boundary(&self) -> (f64, Boundary) {
+        (self.protocol.hr, self.protocol.boundary)
+    }
+
+    fn alpha_beta(&self) -> (f64, f64) {
+        (self.protocol.alpha, self.protocol.beta)
+    }
+
+    fn set_alpha(&mut self, alpha: f64) {
+        self.protocol.alpha = alpha;
+    }
+
+    fn set_beta(&mut self, beta: f64) {
+        self.protocol.beta = beta.clamp(1.0, 2.0);
+    }
+
+    fn advance_live(&mut self, max_steps: u64) -> Result<(Progress, Phase, u64)> {
+        let progress = self.advance(max_steps)?;
+        let phase = self.protocol.phase();
+        if phase != Phase::Dissolving
+            && phase != Phase::Done
+            && self.protocol.world.steps % PREVIEW_EVERY_STEPS < max_steps
+        {
+            self.log_preview()?;
+        }
+        let w = &self.protocol.world;
+        Ok((progress, phase, w.steps * w.grains.len() as u64))
+    }
+
+    fn readout(&self, particle_steps_per_s: f64, running: bool) -> Readout {
+        let p = &self.protocol;
+        let last = self.last.as_ref().map(|r| &r.metrics);
+        let message = match p.phase() {
+            Phase::Forming | Phase::Settling | Phase::Compacting | Phase::Unloading => {
+                Some(format!(
+                    "forming a new packing: {} ({} steps)",
+                    p.phase().label(),
+                    p.world.steps
+                ))
+            }
+            _ => p.failure.clone(),
+        };
+        Readout {
+            stage: p.stage,
+            phase: p.phase().label().to_owned(),
+            mass_loss: p.mass_loss(),
+            k0: last.map_or(f64::NAN, |m| m.k0),
+            porosity: last.map_or(f64::NAN, |m| m.porosity),
+            particle_steps_per_s,
+            running,
+            message,
+            done: p.phase() == Phase::Done,
+        }
+    }
 }
 
 /// psdem's simulation as the explorer drives it.
@@ -35,7 +128,7 @@ pub struct PsdemSim {
     rec: rerun::RecordingStream,
     scene: Scene,
     preset: String,
-    session: AnySession,
+    session: Box<dyn DimSession>,
     running: bool,
     stop_after_stage: bool,
     /// Stages logged by earlier runs in this window, so a restart continues the timeline.
@@ -45,13 +138,30 @@ pub struct PsdemSim {
     last_steps: u64,
 }
 
-fn start_session(scene: Scene, rec: &rerun::RecordingStream, offset: u64) -> Result<AnySession> {
+/// A new session on `scene`, of the scene's dimension.
+struct StartSession {
+    scene: Scene,
+    recorder: Recorder,
+}
+
+impl DimJob for StartSession {
+    type Output = Result<Box<dyn DimSession>>;
+    fn run<D: Dim>(self) -> Self::Output {
+        let s = Session::<D>::new(self.scene, Some(self.recorder), None, true)?;
+        Ok(Box::new(s))
+    }
+}
+
+fn start_session(
+    scene: Scene,
+    rec: &rerun::RecordingStream,
+    offset: u64,
+) -> Result<Box<dyn DimSession>> {
     let recorder = Recorder::from_stream(rec.clone()).with_config(scene.file.record.clone());
-    let mut s = match scene.file.dim {
-        2 => AnySession::D2(Box::new(Session::new(scene, Some(recorder), None, true)?)),
-        _ => AnySession::D3(Box::new(Session::new(scene, Some(recorder), None, true)?)),
-    };
-    with_session!(&mut s, x => x.stage_offset = offset);
+    let mut s = scene
+        .dimension()
+        .dispatch(StartSession { scene, recorder })?;
+    s.set_stage_offset(offset);
     Ok(s)
 }
 
@@ -75,13 +185,11 @@ impl PsdemSim {
     }
 
     fn log(&self, text: &str) {
-        with_session!(&self.session, s => if let Some(r) = &s.recorder {
-            let _ = r.log_event(text, EventLevel::Info);
-        });
+        self.session.log_info(text);
     }
 
     fn stage(&self) -> u64 {
-        with_session!(&self.session, s => s.protocol.stage)
+        self.session.stage()
     }
 
     /// Start again from a new scene (a new packing is formed, or taken from the cache).
@@ -96,14 +204,7 @@ impl PsdemSim {
     /// Restart dissolution with new HR/boundary: from the packing in memory when it fits.
     fn restart(&mut self, hr: f64, boundary: Boundary, why: &str) -> Result<()> {
         let offset = self.stage_offset + self.stage() + 1;
-        let reused = with_session!(&mut self.session, s => {
-            let ok = s.protocol.restart_dissolution(hr, boundary);
-            if ok {
-                s.stage_offset = offset;
-                s.reset_outputs();
-            }
-            ok
-        });
+        let reused = self.session.restart_from_packing(hr, boundary, offset);
         if reused {
             self.stage_offset = offset;
             self.log(&format!("restart from the compacted packing: {why}"));
@@ -118,7 +219,7 @@ impl PsdemSim {
     }
 
     fn hr_boundary(&self) -> (f64, Boundary) {
-        with_session!(&self.session, s => (s.protocol.hr, s.protocol.boundary))
+        self.session.hr_boundary()
     }
 }
 
@@ -132,11 +233,11 @@ impl LiveSimulation for PsdemSim {
                 self.stop_after_stage = true;
             }
             Command::SetAlpha(a) => {
-                with_session!(&mut self.session, s => s.protocol.alpha = *a);
+                self.session.set_alpha(*a);
                 self.log(&format!("α = {a:.3e} from the next stage"));
             }
             Command::SetBeta(b) => {
-                with_session!(&mut self.session, s => s.protocol.beta = b.clamp(1.0, 2.0));
+                self.session.set_beta(*b);
                 self.log(&format!("β = {b:.2} from the next stage"));
             }
             Command::SetHr(hr) => {
@@ -159,10 +260,10 @@ impl LiveSimulation for PsdemSim {
             }
             Command::SetGrains(n) => {
                 let mut scene = self.scene.clone();
+                let dim = scene.dimension().number() as f64;
                 if let GrainsSpec::Generate { count, .. } = &mut scene.file.grains {
                     // Keep the packing density: scale the box with the grain count.
-                    let scale =
-                        (*n as f64 / (*count).max(1) as f64).powf(1.0 / scene.file.dim as f64);
+                    let scale = (*n as f64 / (*count).max(1) as f64).powf(1.0 / dim);
                     *count = *n;
                     for s in &mut scene.file.domain.size {
                         *s *= scale;
@@ -181,13 +282,7 @@ impl LiveSimulation for PsdemSim {
         if !self.running {
             return Ok(());
         }
-        let (progress, phase, steps) = with_session!(&mut self.session, s => {
-            let p = s.advance(max_steps)?;
-            if s.protocol.phase() != Phase::Dissolving && s.protocol.phase() != Phase::Done && s.protocol.world.steps % 4000 < max_steps {
-                s.log_preview()?;
-            }
-            (p, s.protocol.phase(), s.protocol.world.steps * s.protocol.world.grains.len() as u64)
-        });
+        let (progress, phase, steps) = self.session.advance_live(max_steps)?;
         let dt = self.last_clock.elapsed().as_secs_f64();
         if dt > 0.5 {
             self.pss = (steps.saturating_sub(self.last_steps)) as f64 / dt;
@@ -204,27 +299,7 @@ impl LiveSimulation for PsdemSim {
     }
 
     fn readout(&self) -> Readout {
-        with_session!(&self.session, s => {
-            let p = &s.protocol;
-            let last = s.last.as_ref().map(|r| &r.metrics);
-            let message = match p.phase() {
-                Phase::Forming | Phase::Settling | Phase::Compacting | Phase::Unloading => Some(format!(
-                    "forming a new packing: {} ({} steps)", p.phase().label(), p.world.steps
-                )),
-                _ => p.failure.clone(),
-            };
-            Readout {
-                stage: p.stage,
-                phase: p.phase().label().to_owned(),
-                mass_loss: p.mass_loss(),
-                k0: last.map_or(f64::NAN, |m| m.k0),
-                porosity: last.map_or(f64::NAN, |m| m.porosity),
-                particle_steps_per_s: self.pss,
-                running: self.running,
-                message,
-                done: p.phase() == Phase::Done,
-            }
-        })
+        self.session.readout(self.pss, self.running)
     }
 
     fn controls(&self) -> Controls {
@@ -235,8 +310,7 @@ impl LiveSimulation for PsdemSim {
             }
             _ => None,
         };
-        let alpha = with_session!(&self.session, s => s.protocol.alpha);
-        let beta = with_session!(&self.session, s => s.protocol.beta);
+        let (alpha, beta) = self.session.alpha_beta();
         Controls {
             presets: PRESETS.iter().map(|s| s.to_string()).collect(),
             preset: self.preset.clone(),

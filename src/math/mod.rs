@@ -9,6 +9,9 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 use glam::{DVec2, DVec3};
 
+mod dimension;
+pub use dimension::{DimJob, Dimension};
+
 /// Arithmetic shared by linear and angular vectors (and by `f64`, the 2D angular type).
 pub trait VectorOps:
     Copy

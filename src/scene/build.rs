@@ -19,7 +19,7 @@ impl Scene {
         &self,
         csv_override: Option<&[[f64; 4]]>,
     ) -> Result<Vec<GrainInit>, SceneError> {
-        let dim = self.file.dim as usize;
+        let dim = self.dimension().number();
         let from_rows = |rows: &[[f64; 4]]| -> Vec<GrainInit> {
             rows.iter()
                 .map(|r| GrainInit {
@@ -168,9 +168,9 @@ fn sort_spatially(inits: &mut [GrainInit], dim: usize) {
     }
     let key = |g: &GrainInit| {
         let mut code = 0u64;
-        for a in 0..dim {
+        for (a, (&p, &l)) in g.pos.iter().zip(lo.iter()).enumerate().take(dim) {
             // Up to 21 bits per axis (2M cells) is far beyond any scene.
-            let c = ((g.pos[a] - lo[a]) / h).floor().clamp(0.0, 2_097_151.0) as u64;
+            let c = ((p - l) / h).floor().clamp(0.0, 2_097_151.0) as u64;
             code |= spread_bits(c, dim) << a;
         }
         (code, g.pos[0].to_bits())

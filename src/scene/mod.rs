@@ -14,6 +14,7 @@ pub use generate::{GrainInit, Rng, read_csv};
 
 use std::path::{Path, PathBuf};
 
+use crate::math::Dimension;
 use crate::physics::{ContactStyle, with_style};
 
 /// What was wrong with a scene, and where.
@@ -118,6 +119,11 @@ impl Scene {
         Ok(scene)
     }
 
+    /// The scene's dimension ([`Scene::validate`] admits only 2 and 3).
+    pub fn dimension(&self) -> Dimension {
+        Dimension::from_number(self.file.dim).unwrap_or(Dimension::Three)
+    }
+
     /// Resolve a path written in the scene relative to the scene's folder.
     pub fn resolve(&self, p: &str) -> PathBuf {
         let p = Path::new(p);
@@ -139,10 +145,10 @@ impl Scene {
     /// Check every value against what is allowed.
     pub fn validate(&self) -> Result<(), SceneError> {
         let f = &self.file;
-        let dim = f.dim as usize;
-        if dim != 2 && dim != 3 {
+        let Some(dimension) = Dimension::from_number(f.dim) else {
             return Err(self.err("dim", format!("must be 2 or 3, got {}", f.dim)));
-        }
+        };
+        let dim = dimension.number();
         let positive = |key: &str, v: f64| -> Result<(), SceneError> {
             if v.is_finite() && v > 0.0 {
                 Ok(())

@@ -1,0 +1,74 @@
+//! The one place where a run's dimension, a number in the scene file, becomes a type.
+//!
+//! Everything below the entry points is generic over [`Dim`]; everything above them holds a
+//! [`Dimension`] value. [`Dimension::dispatch`] is the only `match` between the two: a caller
+//! packs its arguments into a [`DimJob`] and gets back what the job's generic `run` returns.
+
+use super::{D2, D3, Dim};
+
+/// A scene's dimension: 2D disks or 3D spheres.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Dimension {
+    /// Disks in a plane ([`D2`]).
+    Two,
+    /// Spheres in space ([`D3`]).
+    Three,
+}
+
+/// Work generic over the dimension, run by [`Dimension::dispatch`] with the matching type.
+pub trait DimJob {
+    /// What the job returns.
+    type Output;
+    /// Run the job with `D` = [`D2`] or [`D3`].
+    fn run<D: Dim>(self) -> Self::Output;
+}
+
+impl Dimension {
+    /// The dimension for the scene file's `dim` (2 or 3), if valid.
+    pub fn from_number(dim: u8) -> Option<Self> {
+        match dim {
+            2 => Some(Dimension::Two),
+            3 => Some(Dimension::Three),
+            _ => None,
+        }
+    }
+
+    /// 2 or 3.
+    pub fn number(self) -> usize {
+        match self {
+            Dimension::Two => D2::DIM,
+            Dimension::Three => D3::DIM,
+        }
+    }
+
+    /// Run `job` with the type of this dimension.
+    pub fn dispatch<J: DimJob>(self, job: J) -> J::Output {
+        match self {
+            Dimension::Two => job.run::<D2>(),
+            Dimension::Three => job.run::<D3>(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Number;
+    impl DimJob for Number {
+        type Output = usize;
+        fn run<D: Dim>(self) -> usize {
+            D::DIM
+        }
+    }
+
+    #[test]
+    fn dispatch_runs_the_job_with_the_matching_type() {
+        for (n, d) in [(2, Dimension::Two), (3, Dimension::Three)] {
+            assert_eq!(Dimension::from_number(n), Some(d));
+            assert_eq!(d.dispatch(Number), usize::from(n));
+            assert_eq!(d.number(), usize::from(n));
+        }
+        assert_eq!(Dimension::from_number(4), None);
+    }
+}
