@@ -11,7 +11,7 @@
 #          SMOKE_DISPLAY  X display number (default 93)
 # Needs:   apt-get install -y xvfb x11-apps imagemagick mesa-vulkan-drivers
 # Xvfb runs without the Composite extension: with it the viewer asks for a transparent window
-# and every screenshot is black (see TESTING.md).
+# and every screenshot is black.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 

@@ -1,6 +1,9 @@
 //! The `psdem` command line as a user meets it: bad input gets a clear message and a non-zero
 //! exit (never a panic), and a run writes its metrics, summary and recording.
 
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

@@ -1,6 +1,9 @@
 //! The explorer's panel logic without a window: panel state → commands → simulation state,
 //! through the real simulation thread and the toy simulation. Runs in the headless build too.
 
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::time::Duration;
 
 // The explorer's toy simulation, compiled from the library's source file (the library builds

@@ -7,6 +7,9 @@
 //! pass, say why the bits moved in the commit message, and paste the new hashes printed by the
 //! failing assertion.
 
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
 use psdem::math::{D2, D3, Dim};

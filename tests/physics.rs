@@ -1,6 +1,9 @@
-//! The physics core against analytic solutions (REFERENCE §2, §6), for D2 and D3 where it
+//! The physics core against analytic solutions, for D2 and D3 where it
 //! applies: binary impacts (linear and Hertz), restitution, friction, energy conservation, and
 //! bitwise determinism across thread counts.
+
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
 
@@ -150,7 +153,7 @@ fn viscous_damping_gives_the_requested_restitution() {
     }
 }
 
-/// Chung & Ooi tests 1–3 (REFERENCE §6): Hertz impacts.
+/// Chung & Ooi (2011) benchmark tests 1–3: Hertz impacts.
 #[test]
 fn hertz_impacts_match_chung_and_ooi() {
     // Test 1: two glass spheres head-on, ±10 m/s.
@@ -205,6 +208,7 @@ fn hertz_impacts_match_chung_and_ooi() {
 /// A grain sliding on a frictional floor decelerates at μg while it slides.
 fn sliding<D: Dim>() {
     let (mu, g, r, kn) = (0.3, 9.81, 1e-3, 1e7);
+    // In 3D the middle coordinate is the depth; the last is the height above the floor.
     let z = if D::DIM == 3 { ", 0.5" } else { "" };
     let vz = if D::DIM == 3 { ", 0.0" } else { "" };
     let rho = 2650.0;
@@ -219,15 +223,6 @@ fn sliding<D: Dim>() {
             "[1.0, 1.0, 1.0]"
         }
     );
-    // In 3D the list's y is the depth; put the grain on the floor (z) instead.
-    let text = if D::DIM == 3 {
-        text.replace(
-            &format!("pos = [0.2, 0.5, {y}]"),
-            &format!("pos = [0.2, 0.5, {y}]"),
-        )
-    } else {
-        text
-    };
     let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
     let mut w = world::<D>(&s);
     // Let the tangential spring reach the Coulomb limit, then measure the deceleration.
@@ -257,6 +252,7 @@ fn sliding_on_a_frictional_wall_decelerates_at_mu_g() {
 /// An oblique impact that slides throughout: tangential impulse = μ × normal impulse.
 fn oblique<D: Dim>() {
     let (mu, r) = (0.3, 1e-3);
+    // In 3D the middle coordinate is the depth; the last is the height above the floor.
     let z = if D::DIM == 3 { ", 0.5" } else { "" };
     let vz = if D::DIM == 3 { ", 0.0" } else { "" };
     let text = format!(

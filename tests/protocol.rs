@@ -1,6 +1,9 @@
 //! The paper's protocol on small scenes: servo stress, zero lateral strain, the mass-loss
 //! formula, reaching the target mass loss with the quasi-static criteria, checkpoints.
 
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
 use psdem::math::{D2, Dim};

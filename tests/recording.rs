@@ -2,6 +2,9 @@
 //! per-stage instance counts in 2D and 3D, nothing of what a scene turned off, and a readable
 //! file while the run is still going (or after it was killed).
 
+// Test helpers may panic: a panic here is a failed test with its message.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::BufReader;
 use std::path::{Path, PathBuf};

@@ -39,8 +39,9 @@ impl Compacting {
         left: u64,
     ) -> Transition {
         p.equilibrate(&mut self.steps, left, pp.max_steps);
-        let done =
-            self.steps % CHECK_EVERY == 0 && stress_reached(p, pp) && p.balanced(Phase::Compacting);
+        let done = self.steps.is_multiple_of(CHECK_EVERY)
+            && stress_reached(p, pp)
+            && p.balanced(Phase::Compacting);
         if done || self.steps >= pp.max_steps {
             p.note_cap(Phase::Compacting, "compaction", self.steps, done);
             p.events.push(Event::info(format!(

@@ -126,7 +126,7 @@ impl Dissolving {
             return Transition::Stay(Progress::Running);
         }
         p.equilibrate(&mut self.steps, left, pp.max_steps);
-        let balanced = self.steps % CHECK_EVERY == 0 && p.balanced(Phase::Dissolving);
+        let balanced = self.steps.is_multiple_of(CHECK_EVERY) && p.balanced(Phase::Dissolving);
         if !(balanced || self.steps >= pp.max_steps) {
             return Transition::Stay(Progress::Running);
         }

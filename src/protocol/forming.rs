@@ -58,7 +58,7 @@ impl Forming {
         // Pauses are capped at `growth_steps` steps in all, so growth into a jammed
         // state (a box sized near the jamming density) still finishes.
         if self.growing {
-            if self.steps % 10 == 0 {
+            if self.steps.is_multiple_of(10) {
                 self.paused = self.paused_steps < pp.growth_steps
                     && p.world.max_contact_force() > growth_force_limit(p, pp);
             }
@@ -80,7 +80,7 @@ impl Forming {
         let after = self.growth_end.map_or(0, |e| self.steps - e);
         let relaxed = !self.growing
             && (after >= (pp.growth_steps / 10).max(CHECK_EVERY)
-                || (self.steps % CHECK_EVERY == 0 && p.balanced(Phase::Forming)));
+                || (self.steps.is_multiple_of(CHECK_EVERY) && p.balanced(Phase::Forming)));
         if relaxed || self.steps >= 2 * pp.growth_steps.max(1) + pp.max_steps {
             p.note_cap(Phase::Forming, "formation", self.steps, relaxed);
             let next = PhaseState::Settling(Settling::begin(p));
@@ -109,7 +109,7 @@ impl Forming {
                 self.steps
             )));
         }
-        if all_done || self.grown_steps % 100 == 0 {
+        if all_done || self.grown_steps.is_multiple_of(100) {
             p.world.update_time_step(p.scene.file.time.dt, p.fraction);
         }
     }

@@ -324,11 +324,12 @@ impl<D: Dim> Protocol<D> {
 
     /// One tick of the protocol: one step, or in an equilibration phase up to `left` steps.
     fn tick(&mut self, left: u64) -> Progress {
-        if self.world.steps % CHECK_EVERY == 0 && self.phase() != Phase::Done {
-            if let Err(e) = self.world.check_health(self.energy_bound) {
-                self.stop(e);
-                return Progress::Finished;
-            }
+        if self.world.steps.is_multiple_of(CHECK_EVERY)
+            && self.phase() != Phase::Done
+            && let Err(e) = self.world.check_health(self.energy_bound)
+        {
+            self.stop(e);
+            return Progress::Finished;
         }
         let pp = self.params();
         // The phase's state is taken out while it ticks, so that it and the rest of the

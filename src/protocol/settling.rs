@@ -84,7 +84,7 @@ impl Settling {
             // Done when the packing has followed the wall: the servo wall(s) back at
             // the release stress (not merely out of contact) and in equilibrium.
             let target = RELEASE_STRESS * pp.stress;
-            let low = self.steps % CHECK_EVERY == 0
+            let low = self.steps.is_multiple_of(CHECK_EVERY)
                 && p.servo_walls().iter().all(|&w| {
                     let s = p.world.wall_stress(w);
                     s >= 0.5 * target && s <= 2.0 * target
@@ -101,7 +101,7 @@ impl Settling {
             }
             return Transition::Stay(Progress::Running);
         }
-        let relaxed = self.steps % CHECK_EVERY == 0 && p.balanced(Phase::Settling);
+        let relaxed = self.steps.is_multiple_of(CHECK_EVERY) && p.balanced(Phase::Settling);
         if relaxed || self.steps >= pp.max_steps {
             p.note_cap(Phase::Settling, "settling", self.steps, relaxed);
             let next = PhaseState::Compacting(Compacting::begin(p, pp));

@@ -23,7 +23,7 @@ impl Unloading {
         left: u64,
     ) -> Transition {
         p.equilibrate(&mut self.steps, left, pp.max_steps);
-        let relaxed = self.steps % CHECK_EVERY == 0 && p.balanced(Phase::Unloading);
+        let relaxed = self.steps.is_multiple_of(CHECK_EVERY) && p.balanced(Phase::Unloading);
         if relaxed || self.steps >= pp.max_steps {
             p.note_cap(Phase::Unloading, "unloading", self.steps, relaxed);
             let next = PhaseState::Dissolving(Dissolving::begin(p));

@@ -66,6 +66,7 @@ impl<D: Dim> World<D> {
     /// torque and ΣF_N to zero, ready for the next step's contacts (so that the force loop need
     /// not make a pass of its own for it). With `DRIFT` it moves the walls too and returns what
     /// [`Self::move_walls`] returns (infinite when the neighbour list must be rebuilt anyway).
+    #[allow(clippy::type_complexity)] // one tuple of the pair list's five read-only columns
     fn gather_pass<const GATHER: bool, const KICK: bool, const DAMP: bool, const DRIFT: bool>(
         &mut self,
     ) -> f64 {

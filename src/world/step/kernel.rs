@@ -156,6 +156,8 @@ fn window_geometry<S: ContactStyle, D: Dim>(
 /// block), and their new springs and normal forces.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
+// `!(delta > 0.0)` is meant: it is true for NaN, which `delta <= 0.0` is not.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn window_forces<S: ContactStyle, D: Dim>(
     c: &LawConsts<S>,
     sh: &Shared<'_, D>,
