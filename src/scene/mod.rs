@@ -333,21 +333,13 @@ impl Scene {
                 // Solid volume of the grains at placement size against the box volume.
                 let size = &self.file.domain.size;
                 let box_vol: f64 = size.iter().product();
-                // Mean grain volume for radii uniform in [r_min, r_max]: E[πr²] (a unit
-                // thickness in 2D) or E[4/3 πr³], which for a single size is the size's volume.
-                let mean_vol = if r_max == r_min {
-                    if dim == 2 {
-                        std::f64::consts::PI * r_min * r_min
-                    } else {
-                        4.0 / 3.0 * std::f64::consts::PI * r_min.powi(3)
-                    }
-                } else if dim == 2 {
-                    std::f64::consts::PI * (r_max.powi(3) - r_min.powi(3)) / (3.0 * (r_max - r_min))
-                } else {
-                    std::f64::consts::PI * (r_max.powi(4) - r_min.powi(4)) / (3.0 * (r_max - r_min))
-                };
+                let mean_vol = self.dimension().mean_grain_volume(*r_min, *r_max);
                 let fraction = *count as f64 * mean_vol * initial_scale.powi(dim as i32) / box_vol;
-                let limit = if dim == 2 { 0.5 } else { 0.35 };
+                // Random sequential placement jams near 0.55 (disks) and 0.38 (spheres).
+                let limit = match self.dimension() {
+                    Dimension::Two => 0.5,
+                    Dimension::Three => 0.35,
+                };
                 if fraction > limit {
                     return Err(self.err("grains.count", format!(
                         "{count} grains do not fit the box: at placement size they fill {:.0} % of it, random placement works up to about {:.0} %; use fewer grains, a larger box or a smaller grains.initial_scale",
