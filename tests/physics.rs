@@ -466,3 +466,59 @@ fn one_two_and_three_threads_give_bitwise_identical_states() {
     let b = state_after::<D3>(2, 600);
     assert!(a == b, "3D: 1 and 2 threads differ");
 }
+
+/// Regression: removing grains compacted the pair list's springs but not its normal forces, so
+/// the measurements of that stage read other pairs' forces.
+fn contact_forces_after_removal<D: Dim>() {
+    let dim = D::DIM;
+    // A lattice of slightly different grains, each overlapping its lattice neighbours.
+    let (n, r, spacing): (usize, f64, f64) = (if dim == 2 { 20 } else { 8 }, 1e-3, 1.9e-3);
+    let mut list = Vec::new();
+    for k in 0..n.pow(dim as u32) {
+        let (x, y, z) = (k % n, (k / n) % n, k / (n * n));
+        let c = |i: usize| (i as f64 + 1.0) * spacing;
+        let rk = r * (1.0 + 0.01 * ((k * 37) % 11) as f64);
+        let pos = if dim == 2 {
+            format!("[{}, {}]", c(x), c(y))
+        } else {
+            format!("[{}, {}, {}]", c(x), c(y), c(z))
+        };
+        list.push(format!("{{ pos = {pos}, r = {rk} }}"));
+    }
+    let side = (n as f64 + 1.0) * spacing;
+    let size = vec![side.to_string(); dim].join(", ");
+    let text = format!(
+        "dim = {dim}\n[grains]\nsource = \"list\"\nlist = [{}]\n[material]\ndensity = 2650.0\nfriction = 0.5\nlaw = {{ style = \"linear\", kn = 1e7, ks = 1e7 }}\ndamping = {{ local = 0.7 }}\n[box]\nsize = [{size}]\ngravity = 0.0\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n",
+        list.join(", ")
+    );
+    let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
+    let mut w = world::<D>(&s);
+    w.steps(5);
+    let keep: Vec<bool> = (0..w.grains.len()).map(|k| k % 7 != 3).collect();
+    assert!(w.remove_grains(&keep) > 0);
+    let kept = w.grain_contacts(0.0);
+    let mut fresh = w.clone();
+    fresh.refresh_forces();
+    let want: std::collections::HashMap<(u32, u32), f64> = fresh
+        .grain_contacts(0.0)
+        .iter()
+        .map(|c| ((fresh.grains.id[c.i], fresh.grains.id[c.j]), c.fn_))
+        .collect();
+    let loaded = kept.iter().filter(|c| c.fn_ > 0.0).count();
+    assert!(loaded > 100, "{dim}D: only {loaded} loaded contacts");
+    for c in &kept {
+        let key = (w.grains.id[c.i], w.grains.id[c.j]);
+        let f = want.get(&key).copied().unwrap_or(0.0);
+        assert!(
+            (c.fn_ - f).abs() <= 1e-9 * f.abs().max(1e-12),
+            "{dim}D: pair {key:?} reads F_n = {} after the removal, a fresh computation gives {f}",
+            c.fn_
+        );
+    }
+}
+
+#[test]
+fn removing_grains_keeps_each_contacts_own_normal_force() {
+    contact_forces_after_removal::<D2>();
+    contact_forces_after_removal::<D3>();
+}

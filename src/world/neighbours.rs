@@ -115,18 +115,37 @@ impl<D: Dim> PairList<D> {
     /// Renumber grains after removals: `map[old] = Some(new)` or `None` for a removed grain.
     /// Pairs of removed grains are dropped; order (and so sortedness) is preserved.
     pub fn remap(&mut self, map: &[Option<u32>]) {
+        // The per-pair results of the last force pass move with their pairs, so measurements
+        // taken before the next step (contact forces, the unbalanced-force ratio) read each
+        // pair's own force.
+        let n = self.len();
+        let results = self.fn_.len() == n && self.force.len() == n && self.cross.len() == n;
         let mut k = 0;
-        for p in 0..self.len() {
+        for p in 0..n {
             if let (Some(a), Some(b)) = (map[self.i[p] as usize], map[self.j[p] as usize]) {
                 self.i[k] = a;
                 self.j[k] = b;
                 self.ft[k] = self.ft[p];
+                if results {
+                    self.fn_[k] = self.fn_[p];
+                    self.force[k] = self.force[p];
+                    self.cross[k] = self.cross[p];
+                }
                 k += 1;
             }
         }
         self.i.truncate(k);
         self.j.truncate(k);
         self.ft.truncate(k);
+        if results {
+            self.fn_.truncate(k);
+            self.force.truncate(k);
+            self.cross.truncate(k);
+        } else {
+            self.fn_ = vec![0.0; k];
+            self.force = vec![D::Vector::ZERO; k];
+            self.cross = vec![D::Angular::ZERO; k];
+        }
     }
 
     fn build_blocks(&mut self, n: usize) {
