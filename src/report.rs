@@ -43,10 +43,21 @@ pub struct StageMetrics {
     pub sigma_v_pa: f64,
     /// Mean horizontal wall stress (Pa).
     pub sigma_h_pa: f64,
-    /// Unbalanced-force ratio.
+    /// Unbalanced-force ratio at the stage's end.
     pub unbalanced_ratio: f64,
-    /// Inertial number.
+    /// Inertial number I = γ̇ d̄ √(ρ/p) (γ̇ from the wall motion, p the mean wall stress) of
+    /// the last sample in the stage.
     pub inertial_number: f64,
+    /// Agitation number v_rms √(ρ/p) at the stage's end (the equilibrium criterion).
+    pub agitation_number: f64,
+    /// Largest unbalanced-force ratio sampled during the stage's dissolution.
+    pub max_unbalanced_ratio: f64,
+    /// Largest inertial number sampled during the stage's dissolution.
+    pub max_inertial_number: f64,
+    /// Dissolution time since dissolution began (s): the time the law ran for.
+    pub dissolution_time_s: f64,
+    /// Continuous scheme: the rate factor (dissolution time per mechanical time); 1 staged.
+    pub rate_factor: f64,
     /// Kinetic energy (J).
     pub kinetic_energy_j: f64,
     /// Grains present.
@@ -75,12 +86,12 @@ pub struct StageMetrics {
 
 impl StageMetrics {
     /// The CSV header line.
-    pub const HEADER: &'static str = "stage,sim_time_s,mass_loss,settlement,porosity,coordination,coordination_real,k0,k0_contacts,sigma_v_pa,sigma_h_pa,unbalanced_ratio,inertial_number,kinetic_energy_j,grains,wall_time_s,dt_s,steps,equilibration_steps,particle_steps_per_s,band_detected,band_angle_deg,band_thickness_grains,circle_porosity,circle_coordination";
+    pub const HEADER: &'static str = "stage,sim_time_s,mass_loss,settlement,porosity,coordination,coordination_real,k0,k0_contacts,sigma_v_pa,sigma_h_pa,unbalanced_ratio,inertial_number,agitation_number,max_unbalanced_ratio,max_inertial_number,dissolution_time_s,rate_factor,kinetic_energy_j,grains,wall_time_s,dt_s,steps,equilibration_steps,particle_steps_per_s,band_detected,band_angle_deg,band_thickness_grains,circle_porosity,circle_coordination";
 
     /// One CSV line (no newline).
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{:.9e},{:.6e},{:.6e},{:.6e},{:.5},{:.5},{:.5},{:.5},{:.6e},{:.6e},{:.3e},{:.3e},{:.4e},{},{:.3},{:.4e},{},{},{:.4e},{},{:.2},{:.2},{},{}",
+            "{},{:.9e},{:.6e},{:.6e},{:.6e},{:.5},{:.5},{:.5},{:.5},{:.6e},{:.6e},{:.3e},{:.3e},{:.3e},{:.3e},{:.3e},{:.6e},{:.3e},{:.4e},{},{:.3},{:.4e},{},{},{:.4e},{},{:.2},{:.2},{},{}",
             self.stage,
             self.sim_time_s,
             self.mass_loss,
@@ -94,6 +105,11 @@ impl StageMetrics {
             self.sigma_h_pa,
             self.unbalanced_ratio,
             self.inertial_number,
+            self.agitation_number,
+            self.max_unbalanced_ratio,
+            self.max_inertial_number,
+            self.dissolution_time_s,
+            self.rate_factor,
             self.kinetic_energy_j,
             self.grains,
             self.wall_time_s,
@@ -121,6 +137,10 @@ impl StageMetrics {
             ("coordination_real", self.coordination_real),
             ("unbalanced_ratio", self.unbalanced_ratio),
             ("inertial_number", self.inertial_number),
+            ("max_inertial_number", self.max_inertial_number),
+            ("max_unbalanced_ratio", self.max_unbalanced_ratio),
+            ("agitation_number", self.agitation_number),
+            ("rate_factor", self.rate_factor),
             ("time_step", self.dt_s),
             ("particle_steps_per_s", self.particle_steps_per_s),
             ("sigma_v_kpa", self.sigma_v_pa / 1e3),
@@ -208,7 +228,7 @@ impl<D: Dim> StageReport<D> {
     ) -> Self {
         let w = &p.world;
         let g = &w.grains;
-        let (lo, hi) = w.bounds();
+        let (lo, hi) = p.measured_box();
         let contacts = w.grain_contacts(VIRTUAL_GAP);
         let real: Vec<GrainContact<D>> = contacts
             .iter()
@@ -233,7 +253,12 @@ impl<D: Dim> StageReport<D> {
             sigma_v_pa: sv,
             sigma_h_pa: sh,
             unbalanced_ratio: balance.unbalanced_ratio,
-            inertial_number: balance.inertial_number,
+            inertial_number: p.inertial_number,
+            agitation_number: balance.agitation,
+            max_unbalanced_ratio: p.last_peaks.unbalanced_ratio,
+            max_inertial_number: p.last_peaks.inertial_number,
+            dissolution_time_s: p.dissolution_time,
+            rate_factor: p.rate_factor,
             kinetic_energy_j: g.kinetic_energy(),
             grains: n,
             wall_time_s,

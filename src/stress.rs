@@ -56,6 +56,8 @@ fn paper_scene(
         radii.0, radii.1
     )
     .replace("[dissolution]\n", if dissolution.contains("max_stages") { "[dissolution]\n" } else { "[dissolution]\nmax_stages = 60\n" })
+    // The cases below test the staged scheme's guards unless they name a scheme.
+    .replace("[dissolution]\n", if dissolution.contains("scheme") { "[dissolution]\n" } else { "[dissolution]\nscheme = \"staged\"\n" })
 }
 
 fn cases(n: usize) -> Vec<Case> {
@@ -130,6 +132,35 @@ fn cases(n: usize) -> Vec<Case> {
                 0.5,
                 "",
                 "alpha = 1.0\ntarget_mass_loss = 0.9\nmax_shrink_fraction = 0.1\nmax_shrink_overlap = 1e3\nremoval_fraction = 0.3",
+                mm,
+            ),
+            expect_error: false,
+        },
+        // The continuous scheme at a coarse target (these scenes test robustness, not
+        // accuracy): a 1e4 times stiffer law, and grains dissolved away.
+        Case {
+            name: "continuous, stiff linear kn = 1e12 (2D)",
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e12"),
+                0.5,
+                "growth_steps = 200000\nmax_steps = 100000",
+                "scheme = \"continuous\"\ninertial_target = 1e-2\nstage_interval = 2e-3\nalpha = 4e-2\ntarget_mass_loss = 0.006\nmax_stages = 3",
+                mm,
+            )
+            .replace("growth_steps = 2000\nmax_steps = 20000\n", ""),
+            expect_error: false,
+        },
+        Case {
+            name: "continuous, dissolve to zero radius (2D)",
+            body: paper_scene(
+                2,
+                n,
+                &lin("1e8"),
+                0.5,
+                "",
+                "scheme = \"continuous\"\ninertial_target = 1e-2\nstage_interval = 0.02\nalpha = 1.0\ntarget_mass_loss = 0.6\nremoval_fraction = 0.3",
                 mm,
             ),
             expect_error: false,

@@ -133,6 +133,34 @@ fn bad_scenes_get_clear_errors() {
             "protocol.hr",
         ),
         (
+            write("scheme.toml", TINY),
+            vec!["--set", "dissolution.scheme=sudden"],
+            "dissolution.scheme",
+        ),
+        (
+            write(
+                "scheme_file.toml",
+                &TINY.replace("[dissolution]\n", "[dissolution]\nscheme = \"gradual\"\n"),
+            ),
+            vec![],
+            "scheme",
+        ),
+        (
+            write("target0.toml", TINY),
+            vec!["--set", "dissolution.inertial_target=0"],
+            "dissolution.inertial_target",
+        ),
+        (
+            write("target1.toml", TINY),
+            vec!["--set", "dissolution.inertial_target=1"],
+            "dissolution.inertial_target",
+        ),
+        (
+            write("unbalanced.toml", TINY),
+            vec!["--set", "dissolution.unbalanced_target=-1e-3"],
+            "dissolution.unbalanced_target",
+        ),
+        (
             write("window.toml", TINY),
             vec!["--set", "measure.strain_window=-0.1"],
             "measure.strain_window",

@@ -121,20 +121,34 @@ fn free_runs_keep_their_bits() {
 
 #[test]
 fn the_paper_protocol_keeps_its_bits() {
-    // Zero lateral strain; free surface (unloading, stages sized by mass); isotropic.
+    // The staged scheme: zero lateral strain; free surface (unloading, stages sized by mass);
+    // isotropic. The continuous scheme: zero lateral strain; free surface.
     let got = [
-        paper_2d(&[]),
+        paper_2d(&["dissolution.scheme=staged"]),
         paper_2d(&[
+            "dissolution.scheme=staged",
             "protocol.boundary=free_surface",
             "dissolution.stage_mass_loss=0.003",
             "dissolution.max_stages=3",
         ]),
-        paper_2d(&["protocol.boundary=isotropic"]),
+        paper_2d(&["dissolution.scheme=staged", "protocol.boundary=isotropic"]),
+        paper_2d(&[
+            "dissolution.scheme=continuous",
+            "dissolution.stage_interval=0.002",
+        ]),
+        paper_2d(&[
+            "dissolution.scheme=continuous",
+            "protocol.boundary=free_surface",
+            "dissolution.stage_interval=0.003",
+            "dissolution.max_stages=2",
+        ]),
     ];
-    let want: [u64; 3] = [
-        0x458e_7880_421e_890b,
-        0xcc38_671f_fa72_77d0,
-        0x9b4e_70dc_7573_098b,
+    let want: [u64; 5] = [
+        0xb925_5d04_07d5_5c83,
+        0x36c1_fa0e_c804_082d,
+        0x0eed_24a2_4cfa_2c11,
+        0xbb31_de5e_93d1_5ecb,
+        0x1858_d568_33ab_7966,
     ];
     assert!(
         got == want,

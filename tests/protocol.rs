@@ -94,7 +94,7 @@ fn mass_loss_follows_the_paper_formula() {
 
 #[test]
 fn a_small_scene_reaches_its_target_with_quasi_static_stages() {
-    let mut p = Protocol::<D2>::new(small(&[])).expect("builds");
+    let mut p = Protocol::<D2>::new(small(&["dissolution.scheme=staged"])).expect("builds");
     let mut stages = 0;
     let tol = p.params().tolerance;
     for _ in 0..100_000 {
@@ -193,6 +193,7 @@ fn a_checkpoint_continues_bit_for_bit() {
 fn stages_sized_by_mass_each_remove_that_mass_under_a_free_surface() {
     let sets = [
         "protocol.boundary=\"free_surface\"",
+        "dissolution.scheme=staged",
         "dissolution.stage_mass_loss=2e-3",
         "dissolution.target_mass_loss=0.009",
         "dissolution.max_shrink_overlap=1e3",
@@ -281,4 +282,57 @@ fn a_strain_window_measures_from_the_stage_that_far_back() {
         q.advance(1000);
     }
     assert_eq!(q.strain_reference(), q.ref_pos.as_slice());
+}
+
+#[test]
+fn continuous_dissolution_holds_the_inertial_number_at_its_target() {
+    let target = 2e-4;
+    let sets = [
+        "dissolution.scheme=continuous".to_owned(),
+        format!("dissolution.inertial_target={target}"),
+        "dissolution.stage_interval=2e-3".to_owned(),
+        "dissolution.target_mass_loss=0.02".to_owned(),
+    ];
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let mut p = Protocol::<D2>::new(small(&sets)).expect("builds");
+    run_to(&mut p, Phase::Dissolving);
+    let (rho, d) = (2650.0, 2.0 * p.world.grains.mean_radius());
+    let mut before = (p.height(), p.world.time);
+    let mut stages = 0;
+    while p.phase() != Phase::Done {
+        match p.advance(5000) {
+            Progress::StageDone => {
+                stages += 1;
+                // The measurement points fall every 2e-3 of mass loss (to within one
+                // shrinkage, far below 1e-4).
+                let m = p.mass_loss();
+                assert!(
+                    (m - 2e-3 * p.stage as f64).abs() < 1e-4,
+                    "stage {} at ΔM/M0 = {m}",
+                    p.stage
+                );
+                // The stage's mean inertial number, from the top wall's travel over the stage,
+                // cannot exceed the largest one sampled during it, which the control holds
+                // within 1.5 × the target (it lowers the rate within one sample once above).
+                let (h, t) = (p.height(), p.world.time);
+                let rate = (before.0 - h) / before.0 / (t - before.1);
+                let mean_i = rate * d * (rho / p.world.mean_wall_stress()).sqrt();
+                let peak = p.last_peaks.inertial_number;
+                assert!(
+                    mean_i > 0.0 && mean_i <= 1.05 * peak && peak < 1.5 * target,
+                    "stage {}: mean I {mean_i:.3e}, peak {peak:.3e}, target {target:.1e}",
+                    p.stage
+                );
+                assert!(p.last_peaks.unbalanced_ratio > 0.0);
+                assert!(p.rate_factor > 0.0 && p.rate_factor <= 1.0);
+                before = (h, t);
+            }
+            Progress::Finished => break,
+            Progress::Running | Progress::PhaseChanged => {}
+        }
+    }
+    assert_eq!(p.phase(), Phase::Done);
+    assert_eq!(stages, 10);
+    assert!(p.mass_loss() >= 0.02, "mass loss {}", p.mass_loss());
+    assert!(p.dissolution_time > 0.0 && p.dissolution_time <= p.world.time);
 }

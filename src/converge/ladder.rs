@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail, ensure};
 
 use crate::physics::ContactLaw;
-use crate::scene::{Scene, default_fraction};
+use crate::scene::{DissolutionScheme, Scene, default_fraction};
 
 /// The ladder of accuracy settings, as factors of the scene's own values.
 #[derive(Clone, Debug, PartialEq)]
@@ -34,6 +34,15 @@ pub struct Ladder {
     pub keep_physical_time: bool,
     /// Points of the common mass-loss grid.
     pub grid_points: usize,
+    /// Continuous scheme: the reference's inertial target as a factor of the scene's (at most
+    /// 0.5: the reference is at least twice as fine in the accuracy knob).
+    pub reference_target: f64,
+    /// Continuous scheme: inertial-target rows, as factors of the scene's (time step and
+    /// packing at the reference's).
+    pub target: Vec<f64>,
+    /// Continuous scheme: add a row running the staged scheme at the scene's α, tolerance and
+    /// time step, so that both schemes stand on the same work-precision diagram.
+    pub staged_row: bool,
 }
 
 impl Default for Ladder {
@@ -51,13 +60,18 @@ impl Default for Ladder {
             scale_inertial_limit: true,
             keep_physical_time: true,
             grid_points: 40,
+            reference_target: 0.25,
+            target: vec![1.0, 2.0, 4.0],
+            staged_row: true,
         }
     }
 }
 
 impl Ladder {
-    /// The short ladder for tests and CI: the reference, `alpha_x1`, `tol_x3`, `dt_x1` and
-    /// `seed+1` (this ladder's reference and other choices kept).
+    /// The short ladder for tests and CI: for a staged scene the reference, `alpha_x1`,
+    /// `tol_x3`, `dt_x1`, `continuous` and `seed+1`; for a continuous one the reference at half
+    /// the scene's inertial target (twice as fine, the least that judges the scene's own
+    /// value), `target_x1`, `target_x4`, `staged` and `seed+1` (other choices kept).
     #[must_use]
     pub fn quick(&self) -> Self {
         Self {
@@ -65,6 +79,8 @@ impl Ladder {
             tolerance: vec![3.0],
             fraction: vec![1.0],
             seeds: 1,
+            target: vec![1.0, 4.0],
+            reference_target: self.reference_target.max(0.5),
             ..self.clone()
         }
     }
@@ -74,18 +90,25 @@ impl Ladder {
             self.reference_alpha,
             self.reference_tolerance,
             self.reference_fraction,
+            self.reference_target,
         ];
         let all = factors
             .iter()
             .chain(&self.alpha)
             .chain(&self.tolerance)
-            .chain(&self.fraction);
+            .chain(&self.fraction)
+            .chain(&self.target);
         for &f in all.chain([self.fraction_cap_linear, self.fraction_cap_hertz].iter()) {
             ensure!(
                 f.is_finite() && f > 0.0,
                 "every ladder factor must be a positive number, got {f}"
             );
         }
+        ensure!(
+            self.reference_target <= 0.5,
+            "the reference's inertial target must be at most half the scene's (factor ≤ 0.5), got {}",
+            self.reference_target
+        );
         ensure!(
             self.grid_points >= 2,
             "the mass-loss grid needs at least 2 points, got {}",
@@ -106,6 +129,10 @@ pub enum Factor {
     Tolerance,
     /// The time-step fraction.
     TimeStep,
+    /// The continuous scheme's accuracy knob, `dissolution.inertial_target`.
+    Target,
+    /// The other scheme (the paper's stages) at the scene's own values.
+    Scheme,
     /// Another seed at the reference setting.
     Seed,
 }
@@ -118,6 +145,8 @@ impl Factor {
             Factor::Alpha => "alpha",
             Factor::Tolerance => "tolerance",
             Factor::TimeStep => "time_step",
+            Factor::Target => "inertial_target",
+            Factor::Scheme => "scheme",
             Factor::Seed => "seed",
         }
     }
@@ -140,6 +169,10 @@ pub struct Setting {
     pub time_step: f64,
     /// Seed.
     pub seed: u64,
+    /// `dissolution.scheme` (`continuous` or `staged`).
+    pub scheme: &'static str,
+    /// `dissolution.inertial_target` (continuous scheme; NaN for staged rows).
+    pub inertial_target: f64,
     /// The run's `key=value` overrides (applied after the user's).
     pub sets: Vec<String>,
 }
@@ -171,6 +204,10 @@ pub struct Base {
     pub max_steps: u64,
     /// `dissolution.stage_mass_loss`: stages sized by mass, which the α rows then scale.
     pub stage_mass_loss: Option<f64>,
+    /// The scene's scheme is the continuous one.
+    pub continuous: bool,
+    /// `dissolution.inertial_target`.
+    pub inertial_target: f64,
 }
 
 impl Base {
@@ -211,6 +248,8 @@ impl Base {
             growth_steps: p.growth_steps,
             max_steps: p.max_steps,
             stage_mass_loss: f.dissolution.stage_mass_loss,
+            continuous: f.dissolution.scheme == DissolutionScheme::Continuous,
+            inertial_target: f.dissolution.inertial_target,
         })
     }
 }
@@ -227,6 +266,8 @@ struct Values {
     inertial_limit: f64,
     time_step: f64,
     seed: u64,
+    /// Run the continuous scheme at this inertial target; `None`: the staged scheme.
+    target: Option<f64>,
 }
 
 /// A rung before its overrides are written.
@@ -257,6 +298,12 @@ impl Rung {
             inertial_limit: v.inertial_limit,
             time_step: v.time_step,
             seed: v.seed,
+            scheme: if v.target.is_some() {
+                "continuous"
+            } else {
+                "staged"
+            },
+            inertial_target: v.target.unwrap_or(f64::NAN),
         }
     }
 }
@@ -289,7 +336,14 @@ fn overrides(base: &Base, ladder: &Ladder, v: &Values) -> Vec<String> {
                 .max(scale_steps(base.max_stages, stage_ratio))
         ),
     ];
-    if let Some(m) = base.stage_mass_loss {
+    match v.target {
+        Some(t) => {
+            sets.push("dissolution.scheme=continuous".to_owned());
+            sets.push(format!("dissolution.inertial_target={t:?}"));
+        }
+        None => sets.push("dissolution.scheme=staged".to_owned()),
+    }
+    if let (Some(m), None) = (base.stage_mass_loss, v.target) {
         // Stages sized by mass: α only sets the stage size, through this key.
         sets.push(format!(
             "dissolution.stage_mass_loss={:?}",
@@ -326,6 +380,9 @@ fn time_step_cap(base: &Base, ladder: &Ladder) -> f64 {
 
 /// Every rung in report order, duplicates included; a note for each capped time step.
 fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Rung>> {
+    if base.continuous {
+        return continuous_rungs(base, ladder, notes);
+    }
     let cap = time_step_cap(base, ladder);
     let inertial = |f: f64| {
         if ladder.scale_inertial_limit {
@@ -340,6 +397,7 @@ fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Ru
         inertial_limit: inertial(ladder.reference_tolerance),
         time_step: (base.time_step * ladder.reference_fraction).min(cap),
         seed: base.seed,
+        target: None,
     };
     let mut all = vec![Rung::new("reference".into(), Factor::Reference, r)];
     for &f in &ladder.alpha {
@@ -370,6 +428,23 @@ fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Ru
         };
         all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
     }
+    if ladder.staged_row {
+        let v = Values {
+            alpha: base.alpha,
+            tolerance: base.tolerance,
+            inertial_limit: base.inertial_limit,
+            time_step: base.time_step,
+            seed: base.seed,
+            target: Some(base.inertial_target),
+        };
+        all.push(Rung::new("continuous".into(), Factor::Scheme, v));
+    }
+    seed_rungs(base, ladder, r, &mut all)?;
+    Ok(all)
+}
+
+/// The seed rows at the reference's values `r`.
+fn seed_rungs(base: &Base, ladder: &Ladder, r: Values, all: &mut Vec<Rung>) -> Result<()> {
     for k in 1..=ladder.seeds {
         let seed = base
             .seed
@@ -381,6 +456,49 @@ fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Ru
             Values { seed, ..r },
         ));
     }
+    Ok(())
+}
+
+/// The rungs of a continuous-scheme scene: the reference at [`Ladder::reference_target`] of
+/// the scene's inertial target with the scene's own time step, tolerance and seed (so it
+/// dissolves the same packing and the errors are the dissolution's alone), the target rows,
+/// the time-step rows, the staged scheme at the scene's values, and the seeds.
+fn continuous_rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Rung>> {
+    let cap = time_step_cap(base, ladder);
+    let r = Values {
+        alpha: base.alpha,
+        tolerance: base.tolerance,
+        inertial_limit: base.inertial_limit,
+        time_step: base.time_step,
+        seed: base.seed,
+        target: Some(base.inertial_target * ladder.reference_target),
+    };
+    let mut all = vec![Rung::new("reference".into(), Factor::Reference, r)];
+    for &f in &ladder.target {
+        let v = Values {
+            target: Some(base.inertial_target * f),
+            ..r
+        };
+        all.push(Rung::new(format!("target_x{f}"), Factor::Target, v));
+    }
+    for &f in &ladder.fraction {
+        let wanted = base.time_step * f;
+        if wanted > cap {
+            notes.push(format!(
+                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
+            ));
+        }
+        let v = Values {
+            time_step: wanted.min(cap),
+            ..r
+        };
+        all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
+    }
+    if ladder.staged_row {
+        let v = Values { target: None, ..r };
+        all.push(Rung::new("staged".into(), Factor::Scheme, v));
+    }
+    seed_rungs(base, ladder, r, &mut all)?;
     Ok(all)
 }
 
@@ -426,6 +544,8 @@ mod tests {
             growth_steps: 8000,
             max_steps: 40000,
             stage_mass_loss: None,
+            continuous: false,
+            inertial_target: 1e-4,
         }
     }
 
@@ -454,6 +574,7 @@ mod tests {
                 "tol_x10",
                 "dt_x1",
                 "dt_x1.6",
+                "continuous",
                 "seed+1",
                 "seed+2"
             ]
@@ -490,6 +611,51 @@ mod tests {
         let sd = by("seed+2");
         assert_eq!((sd.seed, value(sd, "seed")), (9, "9".to_owned()));
         assert_eq!(sd.sets[..4], r.sets[..4]);
+    }
+
+    #[test]
+    fn a_continuous_scene_varies_its_inertial_target_beside_the_staged_scheme() {
+        let b = Base {
+            continuous: true,
+            inertial_target: 1e-4,
+            ..base(false, 0.25)
+        };
+        let (s, notes) = plan_ladder(&b, &Ladder::default().quick()).expect("plan");
+        let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["reference", "target_x1", "target_x4", "staged", "seed+1"]
+        );
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("dt_x1") && n.contains("dropped")),
+            "{notes:?}"
+        );
+        let by = |n: &str| s.iter().find(|x| x.name == n).expect("row");
+        let r = by("reference");
+        // Twice as fine in the knob (quick), on the scene's own packing (tolerance, step, seed).
+        assert!(close(r.inertial_target, 5e-5) && r.scheme == "continuous");
+        assert!(close(r.tolerance, 1e-3) && close(r.time_step, 0.25) && r.seed == 7);
+        assert_eq!(value(r, "dissolution.inertial_target"), "5e-5");
+        assert_eq!(value(r, "dissolution.scheme"), "continuous");
+        let t = by("target_x4");
+        assert_eq!(value(t, "dissolution.inertial_target"), "0.0004");
+        let st = by("staged");
+        assert_eq!((st.scheme, st.factor), ("staged", Factor::Scheme));
+        assert_eq!(value(st, "dissolution.scheme"), "staged");
+        assert!(st.inertial_target.is_nan() && close(st.alpha, 2e-5));
+        assert!(
+            !st.sets
+                .iter()
+                .any(|x| x.starts_with("dissolution.inertial_target"))
+        );
+        // A reference not finer than half the knob is refused.
+        let coarse = Ladder {
+            reference_target: 0.8,
+            ..Ladder::default()
+        };
+        assert!(plan_ladder(&b, &coarse).is_err());
     }
 
     #[test]
@@ -559,12 +725,19 @@ mod tests {
     }
 
     #[test]
-    fn the_quick_ladder_has_five_rows() {
+    fn the_quick_ladder_of_a_staged_scene_has_six_rows() {
         let (s, _) = plan_ladder(&base(false, 0.25), &Ladder::default().quick()).expect("plan");
         let names: Vec<&str> = s.iter().map(|x| x.name.as_str()).collect();
         assert_eq!(
             names,
-            ["reference", "alpha_x1", "tol_x3", "dt_x1", "seed+1"]
+            [
+                "reference",
+                "alpha_x1",
+                "tol_x3",
+                "dt_x1",
+                "continuous",
+                "seed+1"
+            ]
         );
     }
 }

@@ -2,8 +2,20 @@
 //! accuracy settings of a scene.
 //!
 //! The scene runs at a ladder of settings, one factor at a time away from a fine
-//! **reference** (α/4, tolerance/2, time-step fraction/2 of the scene's values by default, see
-//! [`Ladder`]):
+//! **reference**, see [`Ladder`]. For a scene with the continuous scheme (every preset) the
+//! knob is the inertial target I*, and every row but the seeds dissolves the scene's own
+//! packing:
+//!
+//! | row | scheme | I* | time step | seed |
+//! |---|---|---|---|---|
+//! | `reference` | continuous | I*/4 (quick: I*/2) | scene | scene |
+//! | `target_x1`, `target_x2`, `target_x4` (quick: ×1, ×4) | continuous | × scene I* | scene | scene |
+//! | `dt_x1.6` (full ladder only) | continuous | I*/4 | × scene fraction (capped) | scene |
+//! | `staged` | staged, at the scene's α, tolerance and `shrink_steps` | — | scene | scene |
+//! | `seed+1`, `seed+2` (quick: one) | continuous | as the reference | scene | scene + k |
+//!
+//! For a staged scene the ladder is (α/4, tolerance/2, time-step fraction/2 of the scene's
+//! values by default, and a `continuous` row at the scene's I*):
 //!
 //! | row | α | tolerance | time step | seed |
 //! |---|---|---|---|---|
@@ -213,6 +225,7 @@ law = { style = "linear", kn = 1e8, ks = 1e8 }
 [box]
 size = [0.01, 0.01]
 [dissolution]
+scheme = "staged"
 alpha = 1.5e-5
 "#;
 
@@ -227,7 +240,11 @@ alpha = 1.5e-5
             reuse,
             exe: Some(exe),
             quiet: true,
-            ..Default::default()
+            // The staged ladder alone: the stand-in's figures are for its rows.
+            ladder: Ladder {
+                staged_row: false,
+                ..Ladder::default()
+            },
         }
     }
 

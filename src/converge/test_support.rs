@@ -14,6 +14,8 @@ pub(super) fn setting(name: &str, factor: Factor) -> Setting {
         inertial_limit: 1e-3,
         time_step: 0.25,
         seed: 1,
+        scheme: "staged",
+        inertial_target: f64::NAN,
         sets: vec![],
     }
 }

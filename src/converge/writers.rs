@@ -10,7 +10,7 @@ use super::ladder::Factor;
 use super::plot::{SERIES, series_value, svg_text};
 
 /// Columns of [`CSV_HEADER`] after `factor`, undefined in the `seed_scatter` row.
-const SCATTER_ROW_UNDEFINED_TAIL: usize = 11;
+const SCATTER_ROW_UNDEFINED_TAIL: usize = 13;
 
 /// Marker radius of the recording's plot (UI points).
 const RRD_MARKER_RADIUS: f32 = 5.0;
@@ -33,7 +33,7 @@ fn csv_num(v: f64) -> String {
 pub const CSV_HEADER: &str = concat!(
     "setting,wall_time_s,particle_steps,err_k0_rms,err_k0_max,err_porosity_rms,err_settlement_rms,err_band_angle_deg,",
     "err_porosity_max,err_settlement_max,below_scatter,factor,alpha,tolerance,inertial_limit,time_step,seed,",
-    "mass_loss_final,band_angle_deg,wall_time_total_s,particle_steps_total,capped_stages,reused"
+    "mass_loss_final,band_angle_deg,wall_time_total_s,particle_steps_total,capped_stages,reused,scheme,inertial_target"
 );
 
 /// `converge.csv`: one row per setting, then `seed_scatter`; undefined values are `nan`.
@@ -58,7 +58,7 @@ pub fn csv_text(r: &ConvergeReport) -> String {
             .below_scatter
             .map_or("nan".to_owned(), |b| b.to_string());
         out.push_str(&format!(
-            "{},{:.3},{},{},{below},{},{:e},{:e},{:e},{:e},{},{},{},{:.3},{},{},{}\n",
+            "{},{:.3},{},{},{below},{},{:e},{:e},{:e},{:e},{},{},{},{:.3},{},{},{},{},{}\n",
             s.name,
             run.wall_time_s,
             run.particle_steps,
@@ -74,7 +74,9 @@ pub fn csv_text(r: &ConvergeReport) -> String {
             run.wall_time_total_s,
             run.particle_steps_total,
             run.capped_stages,
-            run.reused
+            run.reused,
+            s.scheme,
+            csv_num(s.inertial_target)
         ));
     }
     out.push_str(&format!(

@@ -31,7 +31,7 @@ pub enum Command {
     Start,
     /// Stop stepping; the state is kept.
     Pause,
-    /// Run one shrink-and-equilibrate stage, then pause.
+    /// Run one stage (to the next measurement point), then pause.
     StepStage,
     /// Restart dissolution from the compacted packing with the current parameters.
     Reset,
@@ -363,9 +363,11 @@ pub mod tooltip {
         dissolution restarts. Applied when you release the slider.";
     /// Rate constant α.
     pub const ALPHA: &str = "Rate constant α of the dissolution law dR/dt = α·(ΣF_N)^β: how \
-        fast a grain shrinks for the total normal force it carries. Keep it small so every \
-        stage stays quasi-static; results do not depend on α when it is small enough. Too \
-        large, and a stage removes more than the contact overlap and grains fall. \
+        fast a grain shrinks for the total normal force it carries. With the continuous scheme \
+        (the presets') α is the fastest the law may run: the run lowers the rate whenever the \
+        packing could not follow quasi-statically (inertial number above its target), so a \
+        larger α is not faster beyond that point, and the results do not depend on it. With \
+        the staged scheme keep it small so every stage stays quasi-static. \
         Takes effect from the next stage.";
     /// Exponent β.
     pub const BETA: &str = "Exponent β of dR/dt = α·(ΣF_N)^β. β = 1: shrinking proportional \
@@ -382,12 +384,15 @@ pub mod tooltip {
     pub const BOUNDARY: &str = "How the packing is held while it dissolves. Changing it \
         restarts dissolution (from the cached compacted packing when it fits).";
     /// Start.
-    pub const START: &str = "Run shrink-and-equilibrate stages continuously.";
+    pub const START: &str = "Run the dissolution: stage after stage (a stage is a measurement \
+        point every stage_interval of mass loss, or a shrink-and-equilibrate stage with the \
+        staged scheme).";
     /// Pause.
     pub const PAUSE: &str = "Stop stepping; nothing is lost.";
     /// Step.
-    pub const STEP: &str = "Run exactly one stage (shrink every grain, then let the packing \
-        come back to equilibrium), then pause.";
+    pub const STEP: &str = "Run exactly one stage (to the next measurement point; with the \
+        staged scheme: shrink every grain, then let the packing come back to equilibrium), \
+        then pause.";
     /// Reset.
     pub const RESET: &str = "Restart dissolution from the compacted packing (mass loss back \
         to 0) with the current parameters.";

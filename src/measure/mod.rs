@@ -36,7 +36,8 @@ pub use porosity::{
     box_porosity, circle_overlap_area, grain_region_overlap, region_porosity, sphere_overlap_volume,
 };
 pub use scalars::{
-    contact_force_magnitude, inertial_number, mass_loss, unbalanced_force_ratio, wall_normal_force,
+    agitation_number, contact_force_magnitude, inertial_number, mass_loss, unbalanced_force_ratio,
+    wall_normal_force,
 };
 pub use strain::{
     SLICES_3D, StrainGrid, grain_max_shear, max_shear_strain, strain_field, strain_slices,

@@ -1,4 +1,5 @@
-//! Scalar state measures: mass loss, the unbalanced-force ratio and the inertial number.
+//! Scalar state measures: mass loss, the unbalanced-force ratio, the inertial and agitation
+//! numbers.
 
 use crate::math::{Dim, VectorOps};
 use crate::world::{GrainContact, WallContact};
@@ -39,10 +40,26 @@ pub fn unbalanced_force_ratio<D: Dim>(
     net / (sum / n as f64)
 }
 
-/// Inertial number `I = γ̇ d √(ρ/p)` with the local shear rate estimated as `γ̇ = v_rms/d`
-/// (`v_rms` the grains' root-mean-square speed, `d` the mean diameter), so `d` cancels:
-/// `I = v_rms √(ρ/p)`. Infinite for `p ≤ 0` with moving grains, 0 at rest.
-pub fn inertial_number(v_rms: f64, density: f64, pressure: f64) -> f64 {
+/// The inertial number of granular physics, `I = γ̇ d̄ √(ρ/p)`: `strain_rate` γ̇ (1/s, from the
+/// wall motion), `mean_diameter` d̄ (m), density ρ and mean stress p (Pa). It compares the
+/// time a grain needs to rearrange under p, d̄ √(ρ/p), with the time 1/γ̇ the deformation
+/// gives it: below 1e-3 the flow is quasi-static. Infinite for `p ≤ 0` with γ̇ ≠ 0, 0 at rest.
+pub fn inertial_number(strain_rate: f64, mean_diameter: f64, density: f64, pressure: f64) -> f64 {
+    let rate = strain_rate.abs() * mean_diameter;
+    if rate == 0.0 {
+        0.0
+    } else if pressure <= 0.0 {
+        f64::INFINITY
+    } else {
+        rate * (density / pressure).sqrt()
+    }
+}
+
+/// Agitation number `v_rms √(ρ/p)` (`v_rms` the grains' root-mean-square speed): the grains'
+/// own motion on the inertial number's scale, `I` with γ̇ replaced by `v_rms/d̄`. It is what
+/// says a packing is at rest (the walls may be still while grains rattle), the equilibrium
+/// criterion `protocol.inertial_limit`. Infinite for `p ≤ 0` with moving grains, 0 at rest.
+pub fn agitation_number(v_rms: f64, density: f64, pressure: f64) -> f64 {
     if v_rms == 0.0 {
         0.0
     } else if pressure <= 0.0 {
@@ -79,7 +96,7 @@ mod tests {
     }
 
     #[test]
-    fn unbalanced_ratio_and_inertial_number() {
+    fn unbalanced_ratio_inertial_and_agitation_numbers() {
         let c = GrainContact::<D2> {
             i: 0,
             j: 1,
@@ -97,8 +114,13 @@ mod tests {
         let net = [DVec2::new(0.05, 0.0), DVec2::new(0.0, 0.15)];
         assert!((unbalanced_force_ratio::<D2>(&net, &[c, gap]) - 0.02).abs() < 1e-12);
         assert_eq!(unbalanced_force_ratio::<D2>(&net, &[gap]), 0.0);
-        assert!((inertial_number(1e-3, 2650.0, 1e5) - 1e-3 * (0.0265f64).sqrt()).abs() < 1e-15);
-        assert_eq!(inertial_number(0.0, 2650.0, 0.0), 0.0);
+        assert!((agitation_number(1e-3, 2650.0, 1e5) - 1e-3 * (0.0265f64).sqrt()).abs() < 1e-15);
+        assert_eq!(agitation_number(0.0, 2650.0, 0.0), 0.0);
+        // 1 mm grains at 100 kPa deformed at 6.14/s: I = 6.14 × 1e-3 × √0.0265 ≈ 1e-3.
+        let i = inertial_number(6.14, 1e-3, 2650.0, 1e5);
+        assert!((i - 6.14e-3 * (0.0265f64).sqrt()).abs() < 1e-15 && (i - 1e-3).abs() < 1e-5);
+        assert!((inertial_number(-2.0, 1e-3, 2650.0, 1e5) - i * 2.0 / 6.14).abs() < 1e-15);
+        assert_eq!(inertial_number(1.0, 1e-3, 2650.0, 0.0), f64::INFINITY);
         let w = [WallContact {
             grain: 0,
             wall: 3,

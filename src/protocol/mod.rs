@@ -8,8 +8,10 @@
 //! Compacting  servo wall(s) to the target stress (zero lateral strain: top wall; isotropic:
 //!             every wall); the compacted packing is checkpointed here
 //! Unloading   free surface only: the top wall is removed, relax under self weight
-//! Dissolving  stages of { shrink R ← R − α(ΣF_N)^β Δt for `shrink_steps` steps,
-//!             equilibrate until unbalanced ratio and inertial number < limits }
+//! Dissolving  R ← R − α(ΣF_N)^β Δt, continuous (every step, the rate held below the
+//!             inertial target; measured every `stage_interval` of ΔM/M0) or staged (stages
+//!             of { shrink for `shrink_steps` steps, equilibrate until unbalanced ratio and
+//!             agitation number < limits })
 //! Done
 //! ```
 //! Each phase lives in its own module with the state only it uses; its tick returns the
@@ -20,17 +22,21 @@
 
 mod checkpoint;
 mod compacting;
+mod continuous;
 mod dissolving;
 mod event;
 mod forming;
 mod free_run;
+mod gauge;
 mod phase;
 mod quasi_static;
 mod settling;
+mod staged;
 mod unloading;
 
 pub use checkpoint::{Checkpoint, checkpoint_key, checkpoint_path};
 pub use event::{Event, Level};
+pub use gauge::{SAMPLE_EVERY, StagePeaks};
 pub use phase::{Phase, Progress};
 pub use quasi_static::Balance;
 
@@ -90,8 +96,23 @@ pub struct Protocol<D: Dim> {
     energy_bound: f64,
     /// The scene's α, against which a changed α scales `stage_mass_loss`.
     alpha_scene: f64,
-    /// Dissolution time of the last stage (s) when stages are sized by mass.
+    /// Dissolution time of the last stage (s): the time the law ran for, α (ΣF_N)^β times it
+    /// being each grain's shrinkage (staged: `shrink_steps` Δt, or the time solved for when
+    /// stages are sized by mass; continuous: Σ rate × Δt).
     pub last_stage_time: f64,
+    /// Dissolution time since dissolution began (s), the sum of the stages' times.
+    pub dissolution_time: f64,
+    /// Continuous scheme: the rate factor r (dissolution time per mechanical time) at the end
+    /// of the last stage; 1 for the staged scheme.
+    pub rate_factor: f64,
+    /// The inertial number I = γ̇ d̄ √(ρ/p) of the latest sample (wall motion; `gauge.rs`).
+    pub inertial_number: f64,
+    /// The current stage's largest sampled inertial number and unbalanced ratio so far.
+    pub peaks: StagePeaks,
+    /// The largest values sampled in the last completed stage.
+    pub last_peaks: StagePeaks,
+    /// The strain-rate gauge's current window.
+    gauge: Option<gauge::Gauge>,
     /// Σ R^dim when dissolution began: the initial mass M0 up to a constant.
     m0_sum: f64,
     /// Fraction of the critical time step used.
@@ -139,6 +160,12 @@ impl<D: Dim> Protocol<D> {
             energy_bound: f64::INFINITY,
             alpha_scene: ds.alpha,
             last_stage_time: 0.0,
+            dissolution_time: 0.0,
+            rate_factor: 1.0,
+            inertial_number: 0.0,
+            peaks: StagePeaks::default(),
+            last_peaks: StagePeaks::default(),
+            gauge: None,
             m0_sum: 0.0,
             fraction,
             friction: (
@@ -251,6 +278,25 @@ impl<D: Dim> Protocol<D> {
         tops[..n].iter().sum::<f64>() / n as f64 - bottom
     }
 
+    /// The box the packing's measures use (porosity, stress volume, circles): the walls, and
+    /// with a free surface the packing's height (see [`Self::height`]) as its top, so that
+    /// porosity and settlement share one definition of the top.
+    pub fn measured_box(&self) -> (D::Vector, D::Vector) {
+        let (lo, hi) = self.world.bounds();
+        let v = D::VERTICAL;
+        let top_wall = self
+            .world
+            .walls
+            .iter()
+            .any(|x| x.axis == v && x.side == Side::Upper && x.present());
+        if top_wall || self.world.grains.is_empty() {
+            return (lo, hi);
+        }
+        let mut hi = hi;
+        D::set(&mut hi, v, D::get(lo, v) + self.height());
+        (lo, hi)
+    }
+
     /// Settlement Δh/h0 since dissolution began (positive = the packing got shorter).
     pub fn settlement(&self) -> f64 {
         if self.h0 > 0.0 {
@@ -282,7 +328,7 @@ impl<D: Dim> Protocol<D> {
     fn balanced(&self, phase: Phase) -> bool {
         let pp = self.params();
         let b = self.world.balance(self.pressure(phase));
-        b.unbalanced_ratio < pp.tolerance && b.inertial_number < pp.inertial_limit
+        b.unbalanced_ratio < pp.tolerance && b.agitation < pp.inertial_limit
     }
 
     /// Run at most `budget` steps; return early when a phase or a stage ends.
@@ -380,8 +426,8 @@ impl<D: Dim> Protocol<D> {
         if !reached {
             let b = self.world.balance(self.pressure(phase));
             self.events.push(Event::warning(format!(
-                "warning: {what} stopped at the step cap of {steps} steps (unbalanced ratio {:.2e}, inertial number {:.2e})",
-                b.unbalanced_ratio, b.inertial_number
+                "warning: {what} stopped at the step cap of {steps} steps (unbalanced ratio {:.2e}, agitation number {:.2e})",
+                b.unbalanced_ratio, b.agitation
             )));
         } else {
             self.events

@@ -1,6 +1,7 @@
-//! The paper's quasi-static criteria: the unbalanced-force ratio, mean |net force on a grain| /
-//! mean |contact force|, and the inertial number I = v_rms √(ρ/p) (I = γ̇ d √(ρ/p) with
-//! γ̇ = v_rms / d), p being the confining pressure.
+//! The equilibrium measures: the unbalanced-force ratio, mean |net force on a grain| /
+//! mean |contact force|, and the agitation number A = v_rms √(ρ/p) (the inertial number
+//! I = γ̇ d̄ √(ρ/p) with γ̇ replaced by the grains' own v_rms / d̄), p the confining pressure.
+//! The inertial number proper, from the wall motion, is the protocol's (`gauge.rs`).
 
 use crate::math::{Dim, VectorOps};
 use crate::world::World;
@@ -10,8 +11,8 @@ use crate::world::World;
 pub struct Balance {
     /// Mean |net force on a grain| / mean |contact force| (gravity included, damping excluded).
     pub unbalanced_ratio: f64,
-    /// Inertial number I = γ̇ d √(ρ/p) with γ̇ = v_rms / d, i.e. v_rms √(ρ/p).
-    pub inertial_number: f64,
+    /// Agitation number A = v_rms √(ρ/p): zero only when every grain is still.
+    pub agitation: f64,
     /// Root-mean-square grain speed (m/s).
     pub v_rms: f64,
     /// Mean contact force magnitude (N).
@@ -60,7 +61,11 @@ impl<D: Dim> World<D> {
             } else {
                 0.0
             },
-            inertial_number: v_rms * (self.material.density / pressure.max(1.0)).sqrt(),
+            agitation: crate::measure::agitation_number(
+                v_rms,
+                self.material.density,
+                pressure.max(1.0),
+            ),
             v_rms,
             mean_contact_force: mean_c,
             contacts: self.pairs.fn_.iter().filter(|f| !f.is_nan()).count(),

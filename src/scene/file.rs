@@ -235,7 +235,9 @@ pub struct PaperProtocol {
     pub relax_damping: f64,
     /// Equilibrium tolerance for the unbalanced-force ratio (the paper: 1e-3).
     pub tolerance: f64,
-    /// Inertial-number limit (the paper: 1e-3).
+    /// Equilibrium limit of the agitation number v_rms √(ρ/p), the paper's inertial-number
+    /// criterion (1e-3) with the grains' own speed as the rate: at rest the walls may be still
+    /// while grains still rattle, so the criterion for rest looks at the grains.
     pub inertial_limit: f64,
     /// Step cap of each settling or equilibration phase; reported when hit.
     pub max_steps: u64,
@@ -267,7 +269,22 @@ pub struct DissolutionSpec {
     pub alpha: f64,
     /// Exponent β (1 = linear, 2 = quadratic; 1–2 allowed).
     pub beta: f64,
-    /// Time steps of shrinkage per stage (each step applies the law with the current Δt).
+    /// How the law is applied: `continuous` (every step, at a rate held quasi-static by
+    /// `inertial_target`; stages are measurement points every `stage_interval` of ΔM/M0) or
+    /// `staged` (the paper's stages: `shrink_steps` steps of the law, then equilibration).
+    pub scheme: DissolutionScheme,
+    /// Continuous scheme: the accuracy knob, the largest inertial number I = γ̇ d̄ √(ρ/p)
+    /// (γ̇ from the wall motion, p the mean wall stress) the dissolution may drive; the rate
+    /// α is lowered whenever I would exceed it. Must lie in (0, 1).
+    pub inertial_target: f64,
+    /// Continuous scheme: the mass loss ΔM/M0 between two measurement points (stages).
+    pub stage_interval: f64,
+    /// Continuous scheme: an optional second bound, the largest unbalanced-force ratio the
+    /// dissolution may drive (unset: only the inertial number is bounded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unbalanced_target: Option<f64>,
+    /// Staged scheme: time steps of shrinkage per stage (each step applies the law with the
+    /// current Δt).
     pub shrink_steps: u64,
     /// Stop at this mass loss ΔM/M0.
     pub target_mass_loss: f64,
@@ -282,7 +299,7 @@ pub struct DissolutionSpec {
     pub max_shrink_overlap: f64,
     /// Grains below this fraction of their initial radius are removed (mass counted as lost).
     pub removal_fraction: f64,
-    /// Stage size by mass: when set, every stage removes this fraction of the initial mass M0
+    /// Staged scheme: stage size by mass. When set, every stage removes this fraction of the initial mass M0
     /// (at the scene's α; changing α scales it in proportion). Each grain's shrinkage is
     /// α (ΣF_N)^β τ with ΣF_N from the equilibrated state at the stage start, the stage's
     /// dissolution time τ solved for, spread evenly over `shrink_steps` steps. Unset, each
@@ -296,6 +313,10 @@ impl Default for DissolutionSpec {
         Self {
             alpha: 1e-5,
             beta: 1.0,
+            scheme: DissolutionScheme::Continuous,
+            inertial_target: 1e-4,
+            stage_interval: 5e-4,
+            unbalanced_target: None,
             shrink_steps: 200,
             target_mass_loss: 0.25,
             max_stages: 2000,
@@ -305,6 +326,18 @@ impl Default for DissolutionSpec {
             stage_mass_loss: None,
         }
     }
+}
+
+/// How the dissolution law is applied (`dissolution.scheme`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DissolutionScheme {
+    /// The law at every step, its rate held below `inertial_target` (quasi-static by
+    /// construction); measured every `stage_interval` of mass loss.
+    #[default]
+    Continuous,
+    /// The paper's stages: `shrink_steps` steps of the law, then equilibration.
+    Staged,
 }
 
 /// Measurement regions.

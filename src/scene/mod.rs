@@ -273,6 +273,18 @@ impl Scene {
         if let Some(m) = ds.stage_mass_loss {
             in_range("dissolution.stage_mass_loss", m, 1e-9, 0.1)?;
         }
+        let open_unit = |key: &str, v: f64| -> Result<(), SceneError> {
+            if v.is_finite() && v > 0.0 && v < 1.0 {
+                Ok(())
+            } else {
+                Err(self.err(key, format!("must lie strictly between 0 and 1, got {v}")))
+            }
+        };
+        open_unit("dissolution.inertial_target", ds.inertial_target)?;
+        in_range("dissolution.stage_interval", ds.stage_interval, 1e-6, 0.1)?;
+        if let Some(u) = ds.unbalanced_target {
+            open_unit("dissolution.unbalanced_target", u)?;
+        }
         if ds.shrink_steps == 0 {
             return Err(self.err("dissolution.shrink_steps", "must be at least 1"));
         }

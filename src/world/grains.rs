@@ -81,6 +81,15 @@ impl<D: Dim> Grains<D> {
         };
     }
 
+    /// Mean radius of the grains present (m; 0 with none).
+    pub fn mean_radius(&self) -> f64 {
+        if self.radius.is_empty() {
+            0.0
+        } else {
+            self.radius.iter().sum::<f64>() / self.radius.len() as f64
+        }
+    }
+
     /// Set the blocked-rotation flag of grain `k` (and its inertia).
     pub fn set_blocked(&mut self, k: usize, blocked: bool, density: f64) {
         self.rot_blocked[k] = blocked;

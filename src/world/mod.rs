@@ -91,6 +91,10 @@ pub struct World<D: Dim> {
     pub parallel: bool,
     /// Servo walls slow down as they near their target stress (compaction; see `servo`).
     pub servo_soft: bool,
+    /// Local damping skips grains without a contact (ΣF_N = 0), so that a grain that has lost
+    /// its support falls at g rather than (1 − c) g (dissolution; off while a packing forms and
+    /// settles, where undamped flights would only make equilibrium slower to reach).
+    pub free_fall: bool,
     /// Time spent per stage of the step.
     pub times: StageTimes,
     /// Grain–grain candidate pairs with their tangential history.
@@ -150,6 +154,7 @@ impl<D: Dim> World<D> {
             rebuilds: 0,
             team: TeamSlot::default(),
             servo_soft: false,
+            free_fall: false,
         }
     }
 

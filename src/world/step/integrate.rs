@@ -93,6 +93,7 @@ impl<D: Dim> World<D> {
             damping: c,
             grav: self.gravity,
             tracked,
+            free_fall: self.free_fall,
         };
         let bounds = shares(size_of(&team), g.len(), pl.block);
         let parts: Vec<_> = split_mut(&mut g.force, &bounds)
@@ -169,6 +170,7 @@ struct PassConsts<D: Dim> {
     damping: f64,
     grav: D::Vector,
     tracked: bool,
+    free_fall: bool,
 }
 
 /// One thread's share of the grain arrays the per-grain pass writes; `off` is its first grain.
@@ -246,8 +248,16 @@ fn grain_pass<D: Dim, const GATHER: bool, const KICK: bool, const DAMP: bool, co
     let cs = if GATHER { &g.cs[..n + 1] } else { g.cs };
     let tracked = DRIFT && k.tracked && g.bp.len() >= n && g.br.len() >= n;
     let (h, dt, c, grav) = (k.h, k.dt, k.damping, k.grav);
-    let kick = |q: usize, f: D::Vector, t: D::Angular, v: &mut D::Vector, w: &mut D::Angular| {
-        if DAMP {
+    let kick = |q: usize,
+                f: D::Vector,
+                t: D::Angular,
+                touching: bool,
+                v: &mut D::Vector,
+                w: &mut D::Angular| {
+        if DAMP && touching {
+            // Cundall's local damping, −c |F| sign(v) per component; with `free_fall` on
+            // grains in contact only: it stands in for the energy lost at contacts, and a
+            // grain that has lost its contacts falls at g, not at (1 − c) g.
             *v += (f - f.abs_signed_by(*v) * c) * (im[q] * h);
             *w += (t - t.abs_signed_by(*w) * c) * (ii[q] * h);
         } else {
@@ -278,11 +288,12 @@ fn grain_pass<D: Dim, const GATHER: bool, const KICK: bool, const DAMP: bool, co
             }
         }
         let (mut vq, mut wq) = (v[q], w[q]);
+        let touching = !k.free_fall || s[q] > 0.0;
         if KICK {
-            kick(q, fq, tq, &mut vq, &mut wq);
+            kick(q, fq, tq, touching, &mut vq, &mut wq);
         }
         if DRIFT {
-            kick(q, fq, tq, &mut vq, &mut wq);
+            kick(q, fq, tq, touching, &mut vq, &mut wq);
             let xq = pos[q] + vq * dt;
             pos[q] = xq;
             f[q] = grav * mass[q];
