@@ -17,6 +17,8 @@
 //! - [`measure`]: porosity, coordination, stress and K0, fabric, histograms, strain, bands.
 //! - [`report`]: what is measured at each stage and written to the metrics files.
 //! - [`record`]: Rerun logging and the default blueprint.
+//! - [`dump`]: per-grain and per-contact files (CSV, VTK) at chosen stages.
+//! - [`provenance`]: psdem's version and commit and the resolved scene, beside every run.
 //! - [`runner`]: headless runs (`psdem run`).
 //! - [`bench`]: particle-steps per second (`psdem bench`).
 //! - [`converge`]: error against run time (`psdem converge`).
@@ -25,11 +27,13 @@
 
 pub mod bench;
 pub mod converge;
+pub mod dump;
 pub mod explore;
 pub mod math;
 pub mod measure;
 pub mod physics;
 pub mod protocol;
+pub mod provenance;
 pub mod record;
 pub mod report;
 pub mod runner;

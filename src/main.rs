@@ -25,7 +25,9 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Run a scene headless: recordings/NAME.rrd, NAME.metrics.csv, NAME.summary.json.
+    /// Run a scene headless: recordings/NAME.rrd, NAME.metrics.csv, NAME.summary.json,
+    /// NAME.scene.toml (and with --dump, NAME.dump/ and NAME.pvd). Existing outputs are kept
+    /// unless --force.
     Run {
         /// Scene file, or the name of a preset in assets/scenes/ (e.g. demo-2d).
         scene: String,
@@ -47,6 +49,13 @@ enum Command {
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
+        /// Replace the outputs of an earlier run at the same place (without it, that is an error).
+        #[arg(long)]
+        force: bool,
+        /// Per-grain and per-contact files at the stages `[record] dump_every` selects:
+        /// csv, vtk or csv,vtk (overrides the scene's `[record] dump`).
+        #[arg(long, value_delimiter = ',', value_name = "FORMATS")]
+        dump: Option<Vec<psdem::record::DumpFormat>>,
     },
     /// Validate a scene without running it.
     Check {
@@ -145,6 +154,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             no_record,
             no_cache,
             quiet,
+            force,
+            dump,
         }) => {
             let scene = load(&scene, &sets)?;
             let stop = Arc::new(AtomicBool::new(false));
@@ -157,6 +168,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 no_record,
                 no_cache,
                 progress: !quiet,
+                force,
+                dump,
             };
             let summary = run(scene, &opts, &stop)?;
             println!("{}", psdem::runner::summary_table(&summary));

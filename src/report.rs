@@ -492,6 +492,10 @@ pub struct Summary {
     pub interrupted: bool,
     /// Threads used.
     pub threads: usize,
+    /// psdem's version and commit, the scene file, α, β, HR, seed, boundary and the resolved
+    /// scene (written at the top level of the JSON).
+    #[serde(flatten)]
+    pub provenance: crate::provenance::Provenance,
 }
 
 impl Summary {

@@ -1,17 +1,22 @@
 //! Headless runs (`psdem run`) and the [`Session`] that the explorer reuses: a protocol plus
 //! its outputs (recording, metrics file, summary), advanced in step budgets.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
+mod outputs;
+
+pub use outputs::Outputs;
+
+use crate::dump::{Dumper, StageInfo};
 use crate::math::{Dim, DimJob};
 use crate::protocol::{
     Checkpoint, Event, Level, Phase, Progress, Protocol, checkpoint_key, checkpoint_path,
 };
-use crate::record::{EventLevel, Recorder, SetupData, StageData};
+use crate::record::{DumpFormat, EventLevel, Recorder, SetupData, StageData};
 use crate::report::{MetricsWriter, StageReport, Summary, Wants};
 use crate::scene::{Scene, build_world};
 
@@ -28,33 +33,10 @@ pub struct RunOptions {
     pub no_cache: bool,
     /// Show a progress bar.
     pub progress: bool,
-}
-
-/// The three output files of a run.
-#[derive(Clone, Debug)]
-pub struct Outputs {
-    /// The recording.
-    pub rrd: PathBuf,
-    /// One row per stage.
-    pub metrics: PathBuf,
-    /// The summary.
-    pub summary: PathBuf,
-}
-
-impl Outputs {
-    /// Outputs for `out` (or `recordings/<name>.rrd`).
-    pub fn new(scene: &Scene, out: Option<&Path>) -> Self {
-        let rrd = out
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| PathBuf::from("recordings").join(format!("{}.rrd", scene.name)));
-        let stem = rrd.with_extension("");
-        let with = |ext: &str| PathBuf::from(format!("{}.{ext}", stem.display()));
-        Self {
-            metrics: with("metrics.csv"),
-            summary: with("summary.json"),
-            rrd,
-        }
-    }
+    /// Replace the outputs of an earlier run at the same place (otherwise that is an error).
+    pub force: bool,
+    /// Dump formats instead of the scene's `[record] dump` (`Some(vec![])` turns dumps off).
+    pub dump: Option<Vec<DumpFormat>>,
 }
 
 /// A protocol with its outputs.
@@ -64,6 +46,7 @@ pub struct Session<D: Dim> {
     /// The recording, if any.
     pub recorder: Option<Recorder>,
     metrics: Option<MetricsWriter>,
+    dumper: Option<Dumper>,
     /// The summary so far.
     pub summary: Summary,
     /// The last stage's report.
@@ -83,11 +66,13 @@ pub struct Session<D: Dim> {
 
 impl<D: Dim> Session<D> {
     /// Start a scene; with `use_cache`, formation and compaction come from a checkpoint when
-    /// one with the scene's key exists.
+    /// one with the scene's key exists. `dumper` writes the stages the scene's
+    /// `[record] dump_every` selects.
     pub fn new(
         scene: Scene,
         recorder: Option<Recorder>,
         metrics: Option<MetricsWriter>,
+        dumper: Option<Dumper>,
         use_cache: bool,
     ) -> Result<Self> {
         let world = build_world::<D>(&scene, None)?;
@@ -112,12 +97,14 @@ impl<D: Dim> Session<D> {
             dim: D::DIM as u8,
             from_checkpoint,
             threads: rayon::current_num_threads(),
+            provenance: crate::provenance::Provenance::of(&protocol.scene),
             ..Default::default()
         };
         let s = Self {
             protocol,
             recorder,
             metrics,
+            dumper,
             summary,
             last: None,
             log: Vec::new(),
@@ -180,8 +167,28 @@ impl<D: Dim> Session<D> {
             ],
             histograms: hist,
             polar,
+            properties: &self.properties(),
         })?;
         Ok(())
+    }
+
+    /// The recording's properties: what the run is and what made it.
+    fn properties(&self) -> Vec<(&'static str, String)> {
+        let p = &self.protocol;
+        let v = &self.summary.provenance;
+        vec![
+            ("scene", p.scene.name.clone()),
+            ("scene_file", v.scene_file.clone()),
+            ("dim", D::DIM.to_string()),
+            ("grains", p.world.grains.len().to_string()),
+            ("psdem_version", v.psdem_version.clone()),
+            ("git_hash", v.git_hash.clone()),
+            ("seed", v.seed.to_string()),
+            ("alpha", format!("{:e}", p.alpha)),
+            ("beta", p.beta.to_string()),
+            ("hr", p.hr.to_string()),
+            ("boundary", p.boundary.label().to_owned()),
+        ]
     }
 
     /// Forget what was reported (after the protocol restarted dissolution).
@@ -192,6 +199,7 @@ impl<D: Dim> Session<D> {
             scene: self.summary.scene.clone(),
             dim: self.summary.dim,
             threads: self.summary.threads,
+            provenance: self.summary.provenance.clone(),
             ..Default::default()
         };
     }
@@ -206,6 +214,7 @@ impl<D: Dim> Session<D> {
         rec.log_stage(&StageData {
             stage: self.stage_offset,
             sim_time: p.world.time,
+            mass_loss: p.mass_loss(),
             grains: &p.world.grains,
             walls: &p.world.walls,
             contacts: &[],
@@ -314,6 +323,17 @@ impl<D: Dim> Session<D> {
             m.write(&report.metrics)
                 .context("cannot write the metrics file")?;
         }
+        if let Some(d) = &mut self.dumper
+            && p.scene.file.record.should_dump(p.stage, last)
+        {
+            let info = StageInfo {
+                stage: p.stage,
+                sim_time: p.world.time,
+                mass_loss: p.mass_loss(),
+            };
+            d.dump(&p.world, info)
+                .with_context(|| format!("cannot write the dumps in {}", d.dir().display()))?;
+        }
         let first_band =
             report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
         self.summary
@@ -344,6 +364,7 @@ impl<D: Dim> Session<D> {
             rec.log_stage(&StageData {
                 stage: p.stage + self.stage_offset,
                 sim_time: p.world.time,
+                mass_loss: p.mass_loss(),
                 grains: &p.world.grains,
                 walls: &p.world.walls,
                 contacts: &report.contacts,
@@ -365,19 +386,25 @@ impl<D: Dim> Session<D> {
 
 /// Run a scene headless to the end (or until `stop` is raised), writing its outputs as it goes.
 /// The metrics file holds every completed stage even when the run is interrupted or fails.
-pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary> {
-    let outputs = Outputs::new(&scene, opts.out.as_deref());
-    if let Some(dir) = outputs.rrd.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
+pub fn run(mut scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary> {
+    if let Some(formats) = &opts.dump {
+        scene.file.record.dump = formats.clone();
     }
+    let outputs = Outputs::new(&scene, opts.out.as_deref());
+    outputs.prepare(
+        !opts.no_record,
+        !scene.file.record.dump.is_empty(),
+        opts.force,
+    )?;
+    outputs.write_scene(&scene)?;
     let metrics = MetricsWriter::create(&outputs.metrics)
         .with_context(|| format!("cannot write {}", outputs.metrics.display()))?;
+    let dumper = outputs.dumper(&scene)?;
     let recorder = if opts.no_record {
         None
     } else {
         Some(
-            Recorder::to_file(&outputs.rrd, "psdem", &scene.name)
+            Recorder::to_file(&outputs.rrd, app_id(&scene), &scene.name)
                 .with_context(|| format!("cannot write {}", outputs.rrd.display()))?
                 .with_config(scene.file.record.clone()),
         )
@@ -396,6 +423,7 @@ pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary
             scene,
             recorder,
             metrics,
+            dumper,
             opts,
             outputs: &outputs,
             stop,
@@ -403,11 +431,21 @@ pub fn run(scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Result<Summary
     })
 }
 
+/// The recording's application id: one per dimension (`psdem-2d`, `psdem-3d`), so that a viewer
+/// holding recordings of both keeps a default layout for each (Rerun keys blueprints by it).
+pub fn app_id(scene: &Scene) -> &'static str {
+    match scene.dimension() {
+        crate::math::Dimension::Two => "psdem-2d",
+        crate::math::Dimension::Three => "psdem-3d",
+    }
+}
+
 /// [`run_dim`]'s arguments, for [`Dimension::dispatch`](crate::math::Dimension::dispatch).
 struct RunJob<'a> {
     scene: Scene,
     recorder: Option<Recorder>,
     metrics: MetricsWriter,
+    dumper: Option<Dumper>,
     opts: &'a RunOptions,
     outputs: &'a Outputs,
     stop: &'a AtomicBool,
@@ -420,6 +458,7 @@ impl DimJob for RunJob<'_> {
             self.scene,
             self.recorder,
             self.metrics,
+            self.dumper,
             self.opts,
             self.outputs,
             self.stop,
@@ -431,12 +470,13 @@ fn run_dim<D: Dim>(
     scene: Scene,
     recorder: Option<Recorder>,
     metrics: MetricsWriter,
+    dumper: Option<Dumper>,
     opts: &RunOptions,
     outputs: &Outputs,
     stop: &AtomicBool,
 ) -> Result<Summary> {
     let target = scene.file.dissolution.target_mass_loss;
-    let mut s = Session::<D>::new(scene, recorder, Some(metrics), !opts.no_cache)?;
+    let mut s = Session::<D>::new(scene, recorder, Some(metrics), dumper, !opts.no_cache)?;
     s.protocol.world.parallel = rayon::current_num_threads() > 1;
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(1000);

@@ -420,6 +420,8 @@ fn a_full_disk_is_a_clear_error_and_keeps_what_was_written() {
                 d.join(format!("{name}.rrd")).to_str().expect("utf8"),
                 "--quiet",
                 "--no-cache",
+                // The links below stand where the outputs go.
+                "--force",
             ],
             &d,
         )

@@ -122,6 +122,7 @@ impl<D: Dim> Fixture<D> {
         StageData {
             stage,
             sim_time: stage as f64 * 0.5,
+            mass_loss: stage as f64 * 0.001,
             grains: &self.grains,
             walls: &self.walls,
             contacts: &self.contacts,

@@ -21,8 +21,9 @@ const FAILURE_LOG_LINES: usize = 15;
 const POLL_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The fixed arguments of every run: no recording, no progress, one thread (the study runs
-/// several processes at once instead).
-const RUN_FLAGS: [&str; 4] = ["--no-record", "--quiet", "--threads", "1"];
+/// several processes at once instead), and `--force`: the study owns its folder, and a run it
+/// starts again (not reused) replaces that setting's earlier outputs.
+const RUN_FLAGS: [&str; 5] = ["--no-record", "--quiet", "--threads", "1", "--force"];
 
 /// Where one setting's files go in DIR.
 #[derive(Clone, Debug, PartialEq)]

@@ -16,8 +16,9 @@ use super::channel::live_stream;
 use super::panel::{Command, PanelState, Readout};
 use super::sim::{LiveSimulation, Saver, SimHandle, SimThreadOptions, sim_thread};
 
-/// Application id of the live recording.
-const APPLICATION_ID: &str = "psdem";
+/// Application id of the live recording (its scenes switch between 2D and 3D in one stream, each
+/// session sending its own blueprint; `psdem run` files use `psdem-2d` and `psdem-3d`).
+const APPLICATION_ID: &str = "psdem-explorer";
 /// Window/app id: where eframe keeps window state, and the X11 window class.
 const WINDOW_APP_ID: &str = "psdem_explorer";
 /// Set to any value to repaint every frame, so the logged frame rate is the window's capacity.

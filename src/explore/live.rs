@@ -147,7 +147,7 @@ struct StartSession {
 impl DimJob for StartSession {
     type Output = Result<Box<dyn DimSession>>;
     fn run<D: Dim>(self) -> Self::Output {
-        let s = Session::<D>::new(self.scene, Some(self.recorder), None, true)?;
+        let s = Session::<D>::new(self.scene, Some(self.recorder), None, None, true)?;
         Ok(Box::new(s))
     }
 }

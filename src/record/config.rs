@@ -17,6 +17,8 @@ use super::RecordError;
 /// strain = true
 /// strain_cells = 100
 /// strain_range = 0.2
+/// dump = ["csv", "vtk"]      # per-grain and per-contact files (default: none)
+/// dump_every = 10            # at every 10th stage, and the last
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -26,6 +28,8 @@ pub struct RecordConfig {
     pub every: u32,
     /// Log the grains (`/world/grains`) with their true radii.
     pub grains: bool,
+    /// Log each grain's id, ΣF_N and R/R0 beside its point (shown when a grain is hovered).
+    pub grain_values: bool,
     /// The per-grain field that colours the grains.
     pub color_by: ColorBy,
     /// Top of the grain colour range, in the field's units (N for `sum_fn`, a fraction of the
@@ -55,6 +59,37 @@ pub struct RecordConfig {
     pub fabric: bool,
     /// Log the measurement circles (spheres in 3D) (`/world/circles`).
     pub circles: bool,
+    /// Per-grain and per-contact files written at chosen stages, beside the recording (see
+    /// `crate::dump`): `"csv"`, `"vtk"` (XML PolyData and a `.pvd` collection for ParaView),
+    /// or both. Empty (the default): none. `psdem run --dump` overrides it.
+    pub dump: Vec<DumpFormat>,
+    /// Dump every `dump_every`-th stage (stage number divisible by it), and always the last.
+    /// Must be at least 1.
+    pub dump_every: u32,
+}
+
+/// A format of the per-grain and per-contact dumps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DumpFormat {
+    /// One CSV file of grains and one of contacts per dumped stage.
+    Csv,
+    /// One VTK XML PolyData file (`.vtp`) of grains and one of contacts per dumped stage, and a
+    /// `.pvd` collection of them all.
+    Vtk,
+}
+
+impl std::str::FromStr for DumpFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "csv" => Ok(DumpFormat::Csv),
+            "vtk" => Ok(DumpFormat::Vtk),
+            other => Err(format!(
+                "unknown dump format `{other}`: use csv, vtk or csv,vtk"
+            )),
+        }
+    }
 }
 
 impl Default for RecordConfig {
@@ -62,6 +97,7 @@ impl Default for RecordConfig {
         Self {
             every: 1,
             grains: true,
+            grain_values: true,
             color_by: ColorBy::SumFn,
             color_max: None,
             force_chains: true,
@@ -74,6 +110,8 @@ impl Default for RecordConfig {
             histograms: true,
             fabric: true,
             circles: true,
+            dump: Vec::new(),
+            dump_every: 1,
         }
     }
 }
@@ -148,6 +186,9 @@ impl RecordConfig {
         if self.every == 0 {
             return bad("`every` must be at least 1 (1 logs every stage)".into());
         }
+        if self.dump_every == 0 {
+            return bad("`dump_every` must be at least 1 (1 dumps every stage)".into());
+        }
         if !(2..=4096).contains(&self.strain_cells) {
             return bad(format!(
                 "`strain_cells` = {} must lie in 2..=4096",
@@ -190,6 +231,11 @@ impl RecordConfig {
         stage.is_multiple_of(u64::from(self.every.max(1)))
     }
 
+    /// Whether stage number `stage` is one to dump (`stage % dump_every == 0`, or the last).
+    pub fn should_dump(&self, stage: u64, last: bool) -> bool {
+        !self.dump.is_empty() && (last || stage.is_multiple_of(u64::from(self.dump_every.max(1))))
+    }
+
     /// The legend's sentence on force chains.
     pub(crate) fn chain_rule(&self) -> String {
         self.chain_threshold.describe()
@@ -200,7 +246,7 @@ impl RecordConfig {
 mod tests {
     use super::*;
 
-    #[derive(Deserialize)]
+    #[derive(Debug, Deserialize)]
     struct Scene {
         record: RecordConfig,
     }
@@ -237,6 +283,24 @@ mod tests {
             ..RecordConfig::default()
         };
         assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn dump_formats_and_stages() {
+        let s: Scene = toml::from_str("[record]\ndump = [\"csv\", \"vtk\"]\ndump_every = 4\n").unwrap();
+        assert_eq!(s.record.dump, [DumpFormat::Csv, DumpFormat::Vtk]);
+        let dumped: Vec<u64> = (0..10).filter(|&k| s.record.should_dump(k, k == 9)).collect();
+        assert_eq!(dumped, [0, 4, 8, 9]);
+        let err = toml::from_str::<Scene>("[record]\ndump = [\"xml\"]\n").unwrap_err();
+        assert!(err.to_string().contains("xml"), "{err}");
+        let c = RecordConfig {
+            dump_every: 0,
+            ..RecordConfig::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("dump_every"));
+        assert!(!RecordConfig::default().should_dump(0, true), "off by default");
+        assert_eq!("vtk".parse::<DumpFormat>(), Ok(DumpFormat::Vtk));
+        assert!("vtu".parse::<DumpFormat>().unwrap_err().contains("vtu"));
     }
 
     #[test]

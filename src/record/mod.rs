@@ -8,12 +8,13 @@
 //! chooses what is logged and how often; what it turns off is never logged, so the caller need
 //! not compute it either.
 //!
-//! Entities (timelines `stage`, a sequence, and `sim_time`, a duration in seconds):
+//! Entities (timelines `stage`, a sequence, `sim_time`, a duration in seconds, and
+//! `mass_loss_ppm`, ΔM/M0 in millionths, a sequence):
 //!
 //! | path | archetype | content |
 //! |---|---|---|
 //! | `/world` | `Transform3D` (2D) / `ViewCoordinates` (3D), static | the frame: y flipped to point up in 2D views, z up in 3D |
-//! | `/world/grains` | `Points2D` / `Points3D` | true radii, coloured by [`ColorBy`] |
+//! | `/world/grains` | `Points2D` / `Points3D` + `AnyValues` | true radii, coloured by [`ColorBy`]; per grain `id`, `sum_fn_n` (ΣF_N, N) and `r_over_r0`, shown on hover |
 //! | `/world/force_chains` | `LineStrips2D` / `LineStrips3D` | one segment per loaded contact, half-width ∝ F_N |
 //! | `/world/strain` | `Image` (RGBA) + `Transform3D` | max shear strain, placed over the grains (mid-plane slice in 3D) |
 //! | `/world/walls` | `LineStrips2D` / `LineStrips3D` | one line (2D) or rectangle (3D) per present wall |
@@ -24,6 +25,7 @@
 //! | `/fabric/<name>` | `LineStrips2D` | polar (rose) plots, normalised to their maximum |
 //! | `/log` | `TextLog` | stage events |
 //! | `/legend` | `TextDocument`, static | what the colours and widths mean, with the run's fixed ranges |
+//! | `/__properties/psdem` | `AnyValues`, static | recording properties: scene, psdem version and commit, α, β, HR, seed, boundary |
 //!
 //! In 2D the scene lies in x–y with y up, while Rerun's 2D views put y down. The data are logged in
 //! true coordinates and `/world` (and `/fabric`) carry a static `Transform3D` with scale
@@ -42,7 +44,7 @@ mod world;
 pub use crate::measure::{Histogram, StrainGrid};
 
 pub use colormap::{Colormap, MAGMA, REDS, VIRIDIS};
-pub use config::{ChainThreshold, ColorBy, RecordConfig};
+pub use config::{ChainThreshold, ColorBy, DumpFormat, RecordConfig};
 pub use recorder::{EventLevel, Recorder, SetupData, StageData};
 
 /// Entity paths of the recording (without the leading `/`).
@@ -75,6 +77,8 @@ pub mod paths {
     pub const STAGE_TIMELINE: &str = "stage";
     /// Timeline of simulated time (a duration).
     pub const SIM_TIME_TIMELINE: &str = "sim_time";
+    /// Timeline of mass loss ΔM/M0 in millionths (a sequence: Rerun timelines are integers).
+    pub const MASS_LOSS_TIMELINE: &str = "mass_loss_ppm";
 }
 
 /// What can go wrong while recording.

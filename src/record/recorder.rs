@@ -33,6 +33,9 @@ pub struct SetupData<'a> {
     pub histograms: &'a [&'a str],
     /// Names of the polar plots that will be logged (one view each).
     pub polar: &'a [&'a str],
+    /// Recording properties (shown in the viewer's recording panel), logged under
+    /// `/__properties/psdem`: e.g. the scene, psdem's version and commit, α, β.
+    pub properties: &'a [(&'static str, String)],
 }
 
 impl<'a> SetupData<'a> {
@@ -45,6 +48,7 @@ impl<'a> SetupData<'a> {
             plots: &[],
             histograms: &[],
             polar: &[],
+            properties: &[],
         }
     }
 }
@@ -57,6 +61,8 @@ pub struct StageData<'a, D: Dim> {
     pub stage: u64,
     /// Simulated time at the end of the stage (s; the `sim_time` timeline).
     pub sim_time: f64,
+    /// Mass loss ΔM/M0 at the end of the stage (the `mass_loss_ppm` timeline, in millionths).
+    pub mass_loss: f64,
     /// Grain state.
     pub grains: &'a Grains<D>,
     /// All walls; absent ones are not drawn.
@@ -219,6 +225,15 @@ impl Recorder {
         st.title = setup.title.to_owned();
         st.description = setup.description.to_owned();
         self.set_dim(&mut st, setup.dim)?;
+        self.rec.send_recording_name(setup.title)?;
+        if !setup.properties.is_empty() {
+            let mut values = rerun::AnyValues::default();
+            for (key, value) in setup.properties {
+                let array = rerun::external::arrow::array::StringArray::from(vec![value.as_str()]);
+                values = values.with_component_from_data(*key, std::sync::Arc::new(array));
+            }
+            self.rec.send_property("psdem", &values)?;
+        }
         legend::log(&self.rec, &self.config, &st)?;
         st.legend_dirty = false;
         blueprint::default_blueprint(setup, &self.config)
@@ -227,15 +242,22 @@ impl Recorder {
         self.flush()
     }
 
-    /// Set the `stage` and `sim_time` timelines for what is logged next (done by `log_stage`;
-    /// useful to stamp events between stages).
-    pub fn set_time(&self, stage: u64, sim_time: f64) {
+    /// Set the `stage`, `sim_time` and `mass_loss_ppm` timelines for what is logged next (done
+    /// by `log_stage`; useful to stamp events between stages). Rerun's timelines hold integers,
+    /// so mass loss is counted in millionths: ΔM/M0 = 0.25 is 250000.
+    pub fn set_time(&self, stage: u64, sim_time: f64, mass_loss: f64) {
         self.rec.set_time_sequence(
             paths::STAGE_TIMELINE,
             i64::try_from(stage).unwrap_or(i64::MAX),
         );
         self.rec
             .set_duration_secs(paths::SIM_TIME_TIMELINE, sim_time);
+        if mass_loss.is_finite() {
+            self.rec.set_time_sequence(
+                paths::MASS_LOSS_TIMELINE,
+                (mass_loss * 1e6).round() as i64,
+            );
+        }
     }
 
     /// Log one equilibration stage (everything the config turns on), then flush, so the stage
@@ -254,7 +276,7 @@ impl Recorder {
             Some(_) => {}
             None => self.set_dim(&mut st, D::DIM)?,
         }
-        self.set_time(s.stage, s.sim_time);
+        self.set_time(s.stage, s.sim_time, s.mass_loss);
         let cfg = &self.config;
         let rec = &self.rec;
 

@@ -5,8 +5,10 @@
 //! RGBA bytes. The output archetypes differ between 2D and 3D, so these functions branch on
 //! `D::DIM`; the physics never does.
 
-use rerun::RecordingStream;
+use std::sync::Arc;
+
 use rerun::components::{FillMode, Radius};
+use rerun::{AsComponents, RecordingStream};
 
 use super::colormap::{MAGMA, REDS, VIRIDIS, positive_quantile};
 use super::recorder::{StageData, State};
@@ -139,19 +141,43 @@ pub(super) fn log_grains<D: Dim>(
         _ => field.iter().map(|&v| VIRIDIS.map(v, lo, hi)).collect(),
     };
     let radii = g.radius.iter().map(|&r| r as f32);
+    let values = cfg.grain_values.then(|| grain_values(g));
+    let log = |pts: &dyn AsComponents| match &values {
+        Some(v) => rec.log(paths::GRAINS, &[pts, v as &dyn AsComponents]),
+        None => rec.log(paths::GRAINS, pts),
+    };
     if D::DIM == 2 {
         let pts = rerun::Points2D::new(g.pos.iter().map(|&p| p2::<D>(p)))
             .with_radii(radii)
             .with_colors(colors)
             .with_draw_order(ORDER_GRAINS);
-        rec.log(paths::GRAINS, &pts)?;
+        log(&pts)?;
     } else {
         let pts = rerun::Points3D::new(g.pos.iter().map(|&p| p3::<D>(p)))
             .with_radii(radii)
             .with_colors(colors);
-        rec.log(paths::GRAINS, &pts)?;
+        log(&pts)?;
     }
     Ok(())
+}
+
+/// Each grain's stable `id` (UInt32), `sum_fn_n` (ΣF_N in N) and `r_over_r0` (R/R0), as extra
+/// components of `/world/grains` (one value per point, shown when a grain is hovered; Float32,
+/// the precision of the points themselves).
+fn grain_values<D: Dim>(g: &crate::world::Grains<D>) -> rerun::AnyValues {
+    use rerun::external::arrow::array::{Float32Array, UInt32Array};
+    let ratio = (0..g.len()).map(|k| {
+        if g.radius0[k] > 0.0 {
+            (g.radius[k] / g.radius0[k]) as f32
+        } else {
+            1.0
+        }
+    });
+    let sum_fn: Float32Array = g.sum_fn.iter().map(|&f| f as f32).collect();
+    rerun::AnyValues::default()
+        .with_component_from_data("id", Arc::new(UInt32Array::from(g.id.clone())))
+        .with_component_from_data("sum_fn_n", Arc::new(sum_fn))
+        .with_component_from_data("r_over_r0", Arc::new(ratio.collect::<Float32Array>()))
 }
 
 /// `/world/force_chains`: a segment between the centres of every contact above the threshold,

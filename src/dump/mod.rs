@@ -1,0 +1,136 @@
+//! Per-grain and per-contact files at chosen stages (the scene's `[record] dump`, or
+//! `psdem run --dump csv,vtk`), for analysis outside psdem (pandas, ParaView, …).
+//!
+//! Beside a run's `NAME.rrd` a [`Dumper`] writes, at every dumped stage `S` (six digits):
+//!
+//! | file | content |
+//! |---|---|
+//! | `NAME.dump/grains_S.csv` | one row per grain: [`GrainRow`] |
+//! | `NAME.dump/contacts_S.csv` | one row per grain–grain contact (overlap > 0): [`ContactRow`] |
+//! | `NAME.dump/grains_S.vtp` | VTK XML PolyData: grains as points (one vertex cell each) with the grain fields as point data |
+//! | `NAME.dump/contacts_S.vtp` | VTK XML PolyData: the grain centres as points, one line (`VTK_LINE`) per contact with its forces as cell data |
+//! | `NAME.dump/index.csv` | one row per dumped stage: stage, simulated time, ΔM/M0, grain and contact counts |
+//! | `NAME.pvd` | a ParaView collection of every dumped stage's two `.vtp` files (parts 0 and 1), `timestep` = the stage number |
+//!
+//! Grains are named by their stable id ([`crate::world::Grains::id`]): a grain keeps its id
+//! from the first stage to the last, through removals and checkpoints, so rows of different
+//! stages join on it. Every number is written in full (shortest round-trip) precision, SI units.
+//! Files are complete when the stage's call returns (the collection is rewritten atomically),
+//! so an interrupted run leaves readable dumps of the stages it finished.
+
+mod csv;
+mod vtk;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub use self::csv::{ContactRow, GrainRow};
+
+use crate::math::Dim;
+use crate::record::DumpFormat;
+use crate::world::{GrainContact, World};
+
+/// Where a dumped stage sits in the run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageInfo {
+    /// Stage number (0 = the start of dissolution).
+    pub stage: u64,
+    /// Simulated time at the end of the stage (s).
+    pub sim_time: f64,
+    /// Mass loss ΔM/M0 at the end of the stage.
+    pub mass_loss: f64,
+}
+
+/// Writes the dumps of one run.
+#[derive(Debug)]
+pub struct Dumper {
+    dir: PathBuf,
+    pvd: PathBuf,
+    csv: bool,
+    vtk: bool,
+    /// Stages written to the collection so far.
+    written: Vec<StageInfo>,
+}
+
+impl Dumper {
+    /// Dumps into `dir` (created) and, for VTK, the collection `pvd`, in `formats`.
+    pub fn create(dir: &Path, pvd: &Path, formats: &[DumpFormat]) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        let mut index = std::fs::File::create(dir.join("index.csv"))?;
+        writeln!(index, "stage,sim_time_s,mass_loss,grains,contacts")?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            pvd: pvd.to_path_buf(),
+            csv: formats.contains(&DumpFormat::Csv),
+            vtk: formats.contains(&DumpFormat::Vtk),
+            written: Vec::new(),
+        })
+    }
+
+    /// The folder of the per-stage files.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The file of `kind` (`grains`, `contacts`) at `stage` with extension `ext`.
+    pub fn stage_file(&self, kind: &str, stage: u64, ext: &str) -> PathBuf {
+        self.dir.join(format!("{kind}_{stage:06}.{ext}"))
+    }
+
+    /// Write the world's grains and contacts as they are now.
+    pub fn dump<D: Dim>(&mut self, world: &World<D>, info: StageInfo) -> std::io::Result<()> {
+        let contacts: Vec<GrainContact<D>> = world.grain_contacts(0.0);
+        let g = &world.grains;
+        if self.csv {
+            csv::write_grains(&self.stage_file("grains", info.stage, "csv"), g)?;
+            csv::write_contacts(
+                &self.stage_file("contacts", info.stage, "csv"),
+                g,
+                &contacts,
+            )?;
+        }
+        if self.vtk {
+            vtk::write_grains(&self.stage_file("grains", info.stage, "vtp"), g, info)?;
+            vtk::write_contacts(
+                &self.stage_file("contacts", info.stage, "vtp"),
+                g,
+                &contacts,
+                info,
+            )?;
+            self.written.push(info);
+            self.write_collection()?;
+        }
+        let mut index = std::fs::OpenOptions::new()
+            .append(true)
+            .open(self.dir.join("index.csv"))?;
+        writeln!(
+            index,
+            "{},{},{},{},{}",
+            info.stage,
+            info.sim_time,
+            info.mass_loss,
+            g.len(),
+            contacts.len()
+        )
+    }
+
+    /// Rewrite `NAME.pvd` (via a temporary file, so a reader never sees half of it).
+    fn write_collection(&self) -> std::io::Result<()> {
+        let base = self.pvd.parent().unwrap_or(Path::new(""));
+        let rel = |kind: &str, stage: u64| {
+            let f = self.stage_file(kind, stage, "vtp");
+            f.strip_prefix(base).unwrap_or(&f).display().to_string()
+        };
+        let entries: Vec<(u64, String, String)> = self
+            .written
+            .iter()
+            .map(|i| (i.stage, rel("grains", i.stage), rel("contacts", i.stage)))
+            .collect();
+        let tmp = self.pvd.with_extension("pvd.tmp");
+        std::fs::write(&tmp, vtk::collection(&entries))?;
+        std::fs::rename(tmp, &self.pvd)
+    }
+}
+
+#[cfg(test)]
+mod tests;

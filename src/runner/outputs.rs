@@ -1,0 +1,110 @@
+//! The files of a run and the rule that keeps them: a run never overwrites an earlier run's
+//! outputs unless asked to (`--force`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use crate::dump::Dumper;
+use crate::scene::Scene;
+
+/// The output files of a run, all named after the recording's stem `NAME`.
+#[derive(Clone, Debug)]
+pub struct Outputs {
+    /// The recording, `NAME.rrd`.
+    pub rrd: PathBuf,
+    /// One row per stage, `NAME.metrics.csv`.
+    pub metrics: PathBuf,
+    /// The summary, `NAME.summary.json`.
+    pub summary: PathBuf,
+    /// The resolved scene, `NAME.scene.toml`.
+    pub scene: PathBuf,
+    /// The folder of the per-stage dumps, `NAME.dump/`.
+    pub dump_dir: PathBuf,
+    /// The ParaView collection of the VTK dumps, `NAME.pvd`.
+    pub pvd: PathBuf,
+}
+
+impl Outputs {
+    /// Outputs for `out` (or `recordings/<name>.rrd`).
+    pub fn new(scene: &Scene, out: Option<&Path>) -> Self {
+        let rrd = out
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("recordings").join(format!("{}.rrd", scene.name)));
+        let stem = rrd.with_extension("");
+        let with = |ext: &str| PathBuf::from(format!("{}.{ext}", stem.display()));
+        Self {
+            metrics: with("metrics.csv"),
+            summary: with("summary.json"),
+            scene: with("scene.toml"),
+            dump_dir: with("dump"),
+            pvd: with("pvd"),
+            rrd,
+        }
+    }
+
+    /// The files (and the dump folder) that a run writing a recording (`record`) and dumps
+    /// (`dump`) would write, in the order they are checked.
+    fn planned(&self, record: bool, dump: bool) -> Vec<&Path> {
+        let mut v = vec![self.metrics.as_path(), &self.summary, &self.scene];
+        if record {
+            v.insert(0, &self.rrd);
+        }
+        if dump {
+            v.push(&self.dump_dir);
+            v.push(&self.pvd);
+        }
+        v
+    }
+
+    /// Make way for a run's outputs. Without `force`, an existing output is an error naming
+    /// the file (nothing is touched); with it, they are replaced: the dump folder is emptied
+    /// first so no stage of an earlier run is left in it. Also creates the output folder.
+    pub fn prepare(&self, record: bool, dump: bool, force: bool) -> Result<()> {
+        if let Some(dir) = self.rrd.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create the output folder {}", dir.display()))?;
+        }
+        // `symlink_metadata`: a dangling link is an existing output too.
+        let taken: Vec<&Path> = self
+            .planned(record, dump)
+            .into_iter()
+            .filter(|p| p.symlink_metadata().is_ok())
+            .collect();
+        if !force && let Some(first) = taken.first() {
+            let more = match taken.len() {
+                1 => String::new(),
+                n => format!(" (and {} more of its outputs)", n - 1),
+            };
+            bail!(
+                "{} already exists{more}: an earlier run's output is kept; pass --force to \
+                 overwrite it, or choose another --out",
+                first.display()
+            );
+        }
+        if force && self.dump_dir.is_dir() {
+            std::fs::remove_dir_all(&self.dump_dir)
+                .with_context(|| format!("cannot clear {}", self.dump_dir.display()))?;
+        }
+        Ok(())
+    }
+
+    /// Write the resolved scene (`NAME.scene.toml`).
+    pub fn write_scene(&self, scene: &Scene) -> Result<()> {
+        let text = crate::provenance::scene_toml(scene)
+            .context("cannot write the resolved scene as TOML")?;
+        std::fs::write(&self.scene, text)
+            .with_context(|| format!("cannot write {}", self.scene.display()))
+    }
+
+    /// The dumper the scene's `[record] dump` asks for, if any.
+    pub fn dumper(&self, scene: &Scene) -> Result<Option<Dumper>> {
+        let formats = &scene.file.record.dump;
+        if formats.is_empty() {
+            return Ok(None);
+        }
+        Dumper::create(&self.dump_dir, &self.pvd, formats)
+            .map(Some)
+            .with_context(|| format!("cannot write the dumps in {}", self.dump_dir.display()))
+    }
+}
