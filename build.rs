@@ -33,7 +33,9 @@ fn main() {
         let canon = |p: &Path| std::fs::canonicalize(p).ok();
         manifest.as_deref().and_then(canon) == canon(Path::new(&top))
     });
-    let hash = own.then(|| git(&["rev-parse", "--short", "HEAD"])).flatten();
+    let hash = own
+        .then(|| git(&["rev-parse", "--short", "HEAD"]))
+        .flatten();
     if hash.is_some() {
         // A linked worktree keeps its HEAD in its own git dir and its branches in the common one.
         if let Some(dir) = git(&["rev-parse", "--git-dir"]) {

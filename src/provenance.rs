@@ -21,10 +21,7 @@ pub fn resolved_scene(scene: &Scene) -> SceneFile {
     f.name = Some(scene.name.clone());
     if let GrainsSpec::Csv { path } = &mut f.grains {
         let p = scene.resolve(path);
-        *path = std::path::absolute(&p)
-            .unwrap_or(p)
-            .display()
-            .to_string();
+        *path = std::path::absolute(&p).unwrap_or(p).display().to_string();
     }
     f
 }

@@ -189,7 +189,9 @@ fn csv_equals_world<D: Dim>(dir: &Path, w: &World<D>, stage: u64) {
 /// The venv's Python with VTK, made on first use; `None` (the test skips) without python3.
 fn python_with_vtk() -> Option<PathBuf> {
     static LOCK: Mutex<()> = Mutex::new(());
-    let _guard = LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let _guard = LOCK
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     if Command::new("python3").arg("--version").output().is_err() {
         eprintln!("SKIPPED: python3 is not installed, so the VTK files are not read back");
         return None;
@@ -268,8 +270,16 @@ fn vtk_equals_world<D: Dim>(sets: &[Value], w: &World<D>, stage: u64) {
             close(f(&points[k][a]), p[a], "VTK point");
         }
         assert_eq!(f(&ids[k]), f64::from(g.id[k]));
-        close(f(&values(grains, "point_data", "radius")[k]), g.radius[k], "VTK radius");
-        close(f(&values(grains, "point_data", "sum_fn")[k]), g.sum_fn[k], "VTK sum_fn");
+        close(
+            f(&values(grains, "point_data", "radius")[k]),
+            g.radius[k],
+            "VTK radius",
+        );
+        close(
+            f(&values(grains, "point_data", "sum_fn")[k]),
+            g.sum_fn[k],
+            "VTK sum_fn",
+        );
         let v = D::to_xyz(g.vel[k]);
         let vel = &values(grains, "point_data", "velocity")[k];
         for a in 0..3 {
@@ -285,10 +295,21 @@ fn vtk_equals_world<D: Dim>(sets: &[Value], w: &World<D>, stage: u64) {
         assert_eq!(cell[0], 3, "VTK_LINE");
         // The line joins the two grains' centres (points are the grains, in slot order).
         assert_eq!(cell[1], serde_json::json!([c.i, c.j]));
-        assert_eq!(f(&values(contacts, "cell_data", "id_i")[n]), f64::from(g.id[c.i]));
+        assert_eq!(
+            f(&values(contacts, "cell_data", "id_i")[n]),
+            f64::from(g.id[c.i])
+        );
         close(f(&values(contacts, "cell_data", "fn")[n]), c.fn_, "VTK F_N");
-        close(f(&values(contacts, "cell_data", "ft_mag")[n]), c.ft.length(), "VTK |F_T|");
-        close(f(&values(contacts, "cell_data", "overlap")[n]), c.overlap, "VTK overlap");
+        close(
+            f(&values(contacts, "cell_data", "ft_mag")[n]),
+            c.ft.length(),
+            "VTK |F_T|",
+        );
+        close(
+            f(&values(contacts, "cell_data", "overlap")[n]),
+            c.overlap,
+            "VTK overlap",
+        );
     }
 }
 
@@ -346,7 +367,11 @@ fn dumps_of_a_2d_run_hold_what_psdem_computed_and_ids_survive_removals() {
 fn dumps_of_a_3d_free_run_hold_what_psdem_computed() {
     let dir = scratch("3d");
     let (w, last) = run_with_dumps::<D3>(PILE_3D, &dir);
-    assert_eq!(index(&dir), [(last, w.grains.len())], "a free run dumps its end");
+    assert_eq!(
+        index(&dir),
+        [(last, w.grains.len())],
+        "a free run dumps its end"
+    );
     csv_equals_world(&dir, &w, last);
     if let Some(python) = python_with_vtk() {
         let sets = read_vtk(&python, &dir.join("run.pvd"));

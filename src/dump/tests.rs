@@ -92,8 +92,12 @@ fn dumps_equal_the_state<D: Dim>() {
     let dir = scratch(&format!("{}d", D::DIM));
     let pvd = dir.join("run.pvd");
     let mut w = lattice::<D>();
-    let mut d = Dumper::create(&dir.join("run.dump"), &pvd, &[DumpFormat::Csv, DumpFormat::Vtk])
-        .unwrap();
+    let mut d = Dumper::create(
+        &dir.join("run.dump"),
+        &pvd,
+        &[DumpFormat::Csv, DumpFormat::Vtk],
+    )
+    .unwrap();
     let info = |stage, mass_loss| StageInfo {
         stage,
         sim_time: 0.5 * stage as f64,

@@ -113,7 +113,13 @@ pub(super) fn write_grains<D: Dim>(
     out.push_str("      <PointData Scalars=\"sum_fn\">\n");
     array(&mut out, "UInt32", "id", 1, g.id.iter());
     array(&mut out, "Float64", "radius", 1, floats(&g.radius));
-    array(&mut out, "Float64", "r_over_r0", 1, (0..n).map(|k| E(ratio(g, k))));
+    array(
+        &mut out,
+        "Float64",
+        "r_over_r0",
+        1,
+        (0..n).map(|k| E(ratio(g, k))),
+    );
     array(&mut out, "Float64", "velocity", 3, xyz::<D>(&g.vel));
     array(&mut out, "Float64", "sum_fn", 1, floats(&g.sum_fn));
     let blocked = g.rot_blocked.iter().map(|&b| u8::from(b));
@@ -136,14 +142,38 @@ pub(super) fn write_contacts<D: Dim>(
     let mut out = String::with_capacity(150 * c + 80 * g.len() + 1000);
     begin(&mut out, g.len(), 0, c, info);
     out.push_str("      <CellData Scalars=\"fn\">\n");
-    array(&mut out, "UInt32", "id_i", 1, contacts.iter().map(|x| g.id[x.i]));
-    array(&mut out, "UInt32", "id_j", 1, contacts.iter().map(|x| g.id[x.j]));
-    array(&mut out, "Float64", "fn", 1, contacts.iter().map(|x| E(x.fn_)));
+    array(
+        &mut out,
+        "UInt32",
+        "id_i",
+        1,
+        contacts.iter().map(|x| g.id[x.i]),
+    );
+    array(
+        &mut out,
+        "UInt32",
+        "id_j",
+        1,
+        contacts.iter().map(|x| g.id[x.j]),
+    );
+    array(
+        &mut out,
+        "Float64",
+        "fn",
+        1,
+        contacts.iter().map(|x| E(x.fn_)),
+    );
     let ft = contacts.iter().flat_map(|x| D::to_xyz(x.ft)).map(E);
     array(&mut out, "Float64", "ft", 3, ft);
     let ft_mag = contacts.iter().map(|x| E(x.ft.length()));
     array(&mut out, "Float64", "ft_mag", 1, ft_mag);
-    array(&mut out, "Float64", "overlap", 1, contacts.iter().map(|x| E(x.overlap)));
+    array(
+        &mut out,
+        "Float64",
+        "overlap",
+        1,
+        contacts.iter().map(|x| E(x.overlap)),
+    );
     out.push_str("      </CellData>\n");
     points(&mut out, g);
     let conn: Vec<usize> = contacts.iter().flat_map(|x| [x.i, x.j]).collect();

@@ -287,9 +287,12 @@ mod tests {
 
     #[test]
     fn dump_formats_and_stages() {
-        let s: Scene = toml::from_str("[record]\ndump = [\"csv\", \"vtk\"]\ndump_every = 4\n").unwrap();
+        let s: Scene =
+            toml::from_str("[record]\ndump = [\"csv\", \"vtk\"]\ndump_every = 4\n").unwrap();
         assert_eq!(s.record.dump, [DumpFormat::Csv, DumpFormat::Vtk]);
-        let dumped: Vec<u64> = (0..10).filter(|&k| s.record.should_dump(k, k == 9)).collect();
+        let dumped: Vec<u64> = (0..10)
+            .filter(|&k| s.record.should_dump(k, k == 9))
+            .collect();
         assert_eq!(dumped, [0, 4, 8, 9]);
         let err = toml::from_str::<Scene>("[record]\ndump = [\"xml\"]\n").unwrap_err();
         assert!(err.to_string().contains("xml"), "{err}");
@@ -298,7 +301,10 @@ mod tests {
             ..RecordConfig::default()
         };
         assert!(c.validate().unwrap_err().to_string().contains("dump_every"));
-        assert!(!RecordConfig::default().should_dump(0, true), "off by default");
+        assert!(
+            !RecordConfig::default().should_dump(0, true),
+            "off by default"
+        );
         assert_eq!("vtk".parse::<DumpFormat>(), Ok(DumpFormat::Vtk));
         assert!("vtu".parse::<DumpFormat>().unwrap_err().contains("vtu"));
     }

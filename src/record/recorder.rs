@@ -253,10 +253,8 @@ impl Recorder {
         self.rec
             .set_duration_secs(paths::SIM_TIME_TIMELINE, sim_time);
         if mass_loss.is_finite() {
-            self.rec.set_time_sequence(
-                paths::MASS_LOSS_TIMELINE,
-                (mass_loss * 1e6).round() as i64,
-            );
+            self.rec
+                .set_time_sequence(paths::MASS_LOSS_TIMELINE, (mass_loss * 1e6).round() as i64);
         }
     }
 
