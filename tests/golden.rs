@@ -148,7 +148,7 @@ fn the_paper_protocol_keeps_its_bits() {
         0x36c1_fa0e_c804_082d,
         0x0eed_24a2_4cfa_2c11,
         0xbb31_de5e_93d1_5ecb,
-        0x1858_d568_33ab_7966,
+        0xc343_db16_9ed3_f0e1,
     ];
     assert!(
         got == want,

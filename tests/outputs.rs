@@ -39,6 +39,7 @@ kind = "paper"
 growth_steps = 2000
 max_steps = 20000
 [dissolution]
+scheme = "staged"
 alpha = 1e-3
 target_mass_loss = 0.04
 max_shrink_fraction = 0.04
