@@ -1,5 +1,6 @@
-//! Golden results: the exact bits of a 2D and a 3D free run and of a short 2D paper protocol
-//! (forming, settling, compaction, dissolution stages), as 64-bit FNV-1a hashes of every
+//! Golden results: the exact bits of a 2D and a 3D free run, of a confined 3D Hertz–Mindlin
+//! lattice and of a short 2D paper protocol (forming, settling, compaction, dissolution
+//! stages), as 64-bit FNV-1a hashes of every
 //! grain's position, velocity and angular velocity and every wall's position.
 //!
 //! A refactor must leave these hashes alone. A change that is meant to change results (new
@@ -64,6 +65,39 @@ fn free_run<D: Dim>(steps: u64) -> u64 {
     fnv1a(&state_bits(&w))
 }
 
+/// A confined 8×8×8 lattice of Hertz–Mindlin spheres (radii 1 mm + up to 0.2 %), each
+/// overlapping its neighbours and the walls by about 1 µm, relaxing for 400 steps under gravity
+/// with friction and damping: all 1,344 grain pairs and 384 wall contacts stay loaded and carry
+/// tangential springs while their overlaps change (the 3D free run above forms no contact in its
+/// 400 steps, so this is the 3D run that pins the Hertz–Mindlin contact, its tangential history
+/// and its rescale on unloading).
+fn hertz_lattice(rescale: bool) -> u64 {
+    let (n, r, spacing) = (8usize, 1e-3, 1.999e-3);
+    let c = |i: usize| (r - 1e-6) + i as f64 * spacing;
+    let list: Vec<String> = (0..n.pow(3))
+        .map(|k| {
+            let rk = r * (1.0 + 2e-4 * ((k * 37) % 11) as f64);
+            let (x, y, z) = (c(k % n), c((k / n) % n), c(k / (n * n)));
+            format!("{{ pos = [{x}, {y}, {z}], r = {rk} }}")
+        })
+        .collect();
+    let side = 2.0 * (r - 1e-6) + (n as f64 - 1.0) * spacing;
+    let text = format!(
+        "dim = 3\n[grains]\nsource = \"list\"\nlist = [{}]\n[material]\ndensity = 2650.0\nfriction = 0.5\nlaw = {{ style = \"hertz_mindlin\", shear_modulus = 2.9e9, poisson = 0.3, tangential_rescale = {rescale} }}\ndamping = {{ restitution = 0.5, local = 0.7 }}\n[box]\nsize = [{side}, {side}, {side}]\ngravity = 9.81\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n",
+        list.join(", ")
+    );
+    let s = Scene::from_str(&text, "golden", PathBuf::new(), "golden", &[]).expect("valid");
+    let mut w = build_world::<D3>(&s, None).expect("world builds");
+    w.steps(400);
+    let loaded = w.grain_contacts(0.0).len();
+    assert_eq!(
+        loaded,
+        3 * n * n * (n - 1),
+        "every lattice bond stays loaded"
+    );
+    fnv1a(&state_bits(&w))
+}
+
 /// The paper's protocol on 300 disks to 1 % mass loss, with `sets` applied to the scene.
 fn paper_2d(sets: &[&str]) -> u64 {
     let text = r#"
@@ -116,6 +150,20 @@ fn free_runs_keep_their_bits() {
         (d2, d3),
         (0x2dbb_ccb9_93c9_3fc7, 0xc1c8_12a1_a9da_dffc),
         "free-run bits changed: 2D {d2:#018x}, 3D {d3:#018x} (see the module docs)"
+    );
+}
+
+#[test]
+fn a_confined_hertz_lattice_keeps_its_bits() {
+    // With the rescale off the run keeps the bits of the code before the rescale existed.
+    let (on, off) = (hertz_lattice(true), hertz_lattice(false));
+    assert_eq!(
+        off, 0x7f92_7e95_8052_2bfe,
+        "Hertz lattice bits without the rescale changed: {off:#018x} (see the module docs)"
+    );
+    assert_eq!(
+        on, 0x0c38_cf85_3479_7af1,
+        "Hertz lattice bits changed: {on:#018x} (see the module docs)"
     );
 }
 

@@ -4,9 +4,10 @@
 //! Conventions: `n` is the unit normal from body *i* to body *j* (for a wall, from the grain
 //! towards the wall), `delta > 0` the overlap, `vrel` the velocity of *j*'s surface relative to
 //! *i*'s at the contact point. The tangential spring `ft` is the tangential force on *i*; it is
-//! rotated into the current tangent plane (magnitude kept), incremented by `S_t v_t Δt`, and
-//! capped at `μ F_n`, the capped value being kept as the new spring state
-//! (|F_t| ≤ μ F_n, F_t = spring + c_t v_t).
+//! first scaled by [`ContactStyle::spring_scale`] (Hertz–Mindlin: by a/a_old when the contact
+//! radius shrank since the last step, see `law/hertz_mindlin.rs`), rotated into the current
+//! tangent plane (magnitude kept), incremented by `S_t v_t Δt`, and capped at `μ F_n`, the
+//! capped value being kept as the new spring state (|F_t| ≤ μ F_n, F_t = spring + c_t v_t).
 
 use super::{ContactStyle, Material, damping_ratio};
 use crate::math::{Dim, VectorOps};
@@ -66,6 +67,9 @@ pub struct PairInput<D: Dim> {
     pub mstar: f64,
     /// Tangential spring force on i from the previous step.
     pub ft_old: D::Vector,
+    /// Contact radius of the contact's last step in contact (0 for a new contact); read only
+    /// by a law that [keeps it](ContactStyle::KEEPS_CONTACT_RADIUS).
+    pub a_old: f64,
     /// Coulomb friction coefficient of this pair.
     pub mu: f64,
     /// Against a rigid wall (for Hertz–Mindlin, the moduli against a rigid body).
@@ -115,9 +119,12 @@ pub fn pair_force_a<S: ContactStyle, D: Dim>(
     // shortens it by O(θ²) for a frame that turned by θ; the magnitude is restored only when that
     // is measurable (a relative 1e-12), which spares a square root in quasi-static contacts.
     let mut spring = p.ft_old;
-    let along = p.ft_old.dot(p.n);
+    if S::KEEPS_CONTACT_RADIUS {
+        spring = spring * S::spring_scale(&c.law, p.a_old, a);
+    }
+    let along = spring.dot(p.n);
     if along != 0.0 {
-        let old2 = p.ft_old.length_squared();
+        let old2 = spring.length_squared();
         spring -= p.n * along;
         let new2 = old2 - along * along;
         if new2 > 0.0 && along * along > 1e-12 * old2 {
@@ -181,6 +188,7 @@ mod tests {
             rstar: 0.5,
             mstar: 1.0,
             ft_old,
+            a_old: 0.0,
             mu,
             wall: false,
         }

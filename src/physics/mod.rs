@@ -109,6 +109,7 @@ impl Material {
             law: ContactLaw::HertzMindlin(HertzMindlin {
                 shear_modulus: 2.9e9,
                 poisson: 0.3,
+                tangential_rescale: true,
             }),
             damping: Damping::default(),
         }

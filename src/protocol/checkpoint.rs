@@ -37,8 +37,16 @@ pub struct Checkpoint {
     pair_i: Vec<u32>,
     pair_j: Vec<u32>,
     pair_ft: Vec<[u64; 3]>,
+    // The contact radius of each pair's last step in contact (Hertz–Mindlin's tangential
+    // rescale). Absent from a checkpoint written before it was kept: only a checkpoint of a law
+    // that keeps none can be such (the key of a Hertz–Mindlin scene changed with the rescale's
+    // parameter), so absent reads as zeros.
+    #[serde(default)]
+    pair_a_prev: Vec<u64>,
     wall_pairs: Vec<(u32, u32)>,
     wall_ft: Vec<[u64; 3]>,
+    #[serde(default)]
+    wall_a_prev: Vec<u64>,
     walls: Vec<(u64, u64, WallMode)>,
     force: Vec<[u64; 3]>,
     torque: Vec<[u64; 3]>,
@@ -62,6 +70,15 @@ fn bits(v: &[f64]) -> Vec<u64> {
 }
 fn floats(v: &[u64]) -> Vec<f64> {
     v.iter().map(|&x| f64::from_bits(x)).collect()
+}
+
+/// `v` as floats, or `n` zeros when `v` is empty (a field absent from an older checkpoint).
+fn floats_or_zeros(v: &[u64], n: usize) -> Vec<f64> {
+    if v.is_empty() {
+        vec![0.0; n]
+    } else {
+        floats(v)
+    }
 }
 
 fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
@@ -129,8 +146,10 @@ impl Checkpoint {
             pair_i: world.pairs.i.clone(),
             pair_j: world.pairs.j.clone(),
             pair_ft: world.pairs.ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            pair_a_prev: bits(&world.pairs.a_prev),
             wall_pairs: world.wall_pairs.clone(),
             wall_ft: world.wall_ft.iter().map(|&v| b3(D::to_xyz(v))).collect(),
+            wall_a_prev: bits(&world.wall_a_prev),
             walls: world
                 .walls
                 .iter()
@@ -173,7 +192,9 @@ impl Checkpoint {
             || [self.pair_j.len(), self.pair_ft.len(), self.pair_fn.len()]
                 .iter()
                 .any(|&l| l != np)
+            || ![0, np].contains(&self.pair_a_prev.len())
             || self.wall_ft.len() != self.wall_pairs.len()
+            || ![0, self.wall_pairs.len()].contains(&self.wall_a_prev.len())
             || self.wall_fn.len() != self.wall_pairs.len()
             || self.wall_state.len() != self.walls.len()
         {
@@ -213,8 +234,10 @@ impl Checkpoint {
         world.pairs.i = self.pair_i.clone();
         world.pairs.j = self.pair_j.clone();
         world.pairs.ft = self.pair_ft.iter().map(|&v| D::from_xyz(f3(v))).collect();
+        world.pairs.a_prev = floats_or_zeros(&self.pair_a_prev, np);
         world.wall_pairs = self.wall_pairs.clone();
         world.wall_ft = self.wall_ft.iter().map(|&v| D::from_xyz(f3(v))).collect();
+        world.wall_a_prev = floats_or_zeros(&self.wall_a_prev, self.wall_pairs.len());
         world.pairs.fn_ = floats(&self.pair_fn);
         world.wall_fn = floats(&self.wall_fn);
         for ((w, &(p, v, m)), &(f, k, c)) in world

@@ -99,6 +99,8 @@ pub struct World<D: Dim> {
     pub(crate) wall_pairs: Vec<(u32, u32)>,
     /// Tangential spring force of each wall pair (on the grain).
     pub(crate) wall_ft: Vec<D::Vector>,
+    /// Contact radius of each wall pair's last step in contact (see [`PairList::a_prev`]).
+    pub(crate) wall_a_prev: Vec<f64>,
     /// Normal force of each wall pair in the last step.
     pub(crate) wall_fn: Vec<f64>,
     /// Positions and wall positions at the last neighbour-list build.
@@ -142,6 +144,7 @@ impl<D: Dim> World<D> {
             pairs: PairList::default(),
             wall_pairs: Vec::new(),
             wall_ft: Vec::new(),
+            wall_a_prev: Vec::new(),
             wall_fn: Vec::new(),
             build_pos: Vec::new(),
             build_radius: Vec::new(),
@@ -283,15 +286,18 @@ impl<D: Dim> World<D> {
         self.pairs.remap(&map);
         let mut kept_pairs = Vec::with_capacity(self.wall_pairs.len());
         let mut kept_ft = Vec::with_capacity(self.wall_pairs.len());
+        let mut kept_a = Vec::with_capacity(self.wall_pairs.len());
         for (q, &(k, w)) in self.wall_pairs.iter().enumerate() {
             if let Some(nk) = map[k as usize] {
                 kept_pairs.push((nk, w));
                 kept_ft.push(self.wall_ft[q]);
+                kept_a.push(self.wall_a_prev[q]);
             }
         }
         self.wall_fn = vec![0.0; kept_pairs.len()];
         self.wall_pairs = kept_pairs;
         self.wall_ft = kept_ft;
+        self.wall_a_prev = kept_a;
         self.build_pos.clear();
         self.dirty = true;
         removed

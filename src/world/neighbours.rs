@@ -3,7 +3,8 @@
 //! Candidate pairs `(i, j)`, `i < j`, whose surfaces are closer than the skin are kept sorted by
 //! `(i, j)`. The list stays valid while no grain has moved (plus grown) by more than half the
 //! skin since the build; radii that shrink never invalidate it. Each pair carries its
-//! tangential spring, copied across rebuilds by a merge of the two sorted lists.
+//! tangential spring and its contact radius of the last step in contact (the history of the
+//! Hertz–Mindlin rescale), copied across rebuilds by a merge of the two sorted lists.
 //!
 //! For the force loop the grains are cut into blocks of [`block_size`] slots (a function of the
 //! grain count only, so the result cannot depend on the number of threads). A block owns the pairs whose first grain it holds
@@ -39,6 +40,10 @@ pub struct PairList<D: Dim> {
     pub j: Vec<u32>,
     /// Tangential spring force on `i`.
     pub ft: Vec<D::Vector>,
+    /// Contact radius a of the pair's last step in contact (m), kept by a law whose tangential
+    /// spring is rescaled by it (Hertz–Mindlin); 0 for a new pair and for other laws. Only
+    /// meaningful while the pair's spring is not zero (a pair apart has its spring cleared).
+    pub a_prev: Vec<f64>,
     /// Normal force of the last step (N; 0 when not touching).
     pub fn_: Vec<f64>,
     /// Total force on `i` of the last step (filled by the parallel path).
@@ -102,10 +107,11 @@ impl<D: Dim> PairList<D> {
                 nj.push(b);
             }
         }
-        let ft = carry_history::<D::Vector>(&self.i, &self.j, &self.ft, &ni, &nj);
+        let (ft, a_prev) = carry_history(&self.i, &self.j, &self.ft, &self.a_prev, &ni, &nj);
         self.i = ni;
         self.j = nj;
         self.ft = ft;
+        self.a_prev = a_prev;
         self.fn_ = vec![0.0; total];
         self.force = vec![D::Vector::ZERO; total];
         self.cross = vec![D::Angular::ZERO; total];
@@ -126,6 +132,7 @@ impl<D: Dim> PairList<D> {
                 self.i[k] = a;
                 self.j[k] = b;
                 self.ft[k] = self.ft[p];
+                self.a_prev[k] = self.a_prev[p];
                 if results {
                     self.fn_[k] = self.fn_[p];
                     self.force[k] = self.force[p];
@@ -137,6 +144,7 @@ impl<D: Dim> PairList<D> {
         self.i.truncate(k);
         self.j.truncate(k);
         self.ft.truncate(k);
+        self.a_prev.truncate(k);
         if results {
             self.fn_.truncate(k);
             self.force.truncate(k);
@@ -186,15 +194,18 @@ impl<D: Dim> PairList<D> {
     }
 }
 
-/// Copy per-pair state from an old sorted pair list to a new one (zero for new pairs).
+/// Copy per-pair state (the spring `old` and the contact radius `old_a`) from an old sorted
+/// pair list to a new one (zero for new pairs).
 pub(crate) fn carry_history<T: Copy + Default>(
     oi: &[u32],
     oj: &[u32],
     old: &[T],
+    old_a: &[f64],
     ni: &[u32],
     nj: &[u32],
-) -> Vec<T> {
+) -> (Vec<T>, Vec<f64>) {
     let mut out = vec![T::default(); ni.len()];
+    let mut out_a = vec![0.0; ni.len()];
     let mut o = 0;
     for p in 0..ni.len() {
         let key = ((ni[p] as u64) << 32) | nj[p] as u64;
@@ -203,9 +214,10 @@ pub(crate) fn carry_history<T: Copy + Default>(
         }
         if o < oi.len() && oi[o] == ni[p] && oj[o] == nj[p] {
             out[p] = old[o];
+            out_a[p] = old_a[o];
         }
     }
-    out
+    (out, out_a)
 }
 
 /// A uniform grid of cubic cells of side ≥ 2 R_max + skin over the grains' bounding box.
@@ -391,11 +403,17 @@ mod tests {
         l.rebuild(&pos, &r, 0.2);
         assert_eq!((l.i.clone(), l.j.clone()), (vec![0, 1], vec![1, 2]));
         l.ft[1] = DVec2::new(0.0, 3.0);
+        l.a_prev[1] = 0.25;
         l.rebuild(&pos, &r, 0.2);
         assert_eq!(l.ft[1], DVec2::new(0.0, 3.0));
-        assert_eq!(l.ft[0], DVec2::ZERO);
+        assert_eq!(l.a_prev[1], 0.25);
+        assert_eq!((l.ft[0], l.a_prev[0]), (DVec2::ZERO, 0.0));
         // One block: no cross pairs.
         assert_eq!(l.block_start, vec![0, 2]);
         assert!(l.cross_pairs.is_empty());
+        // A removal carries both along with their pair.
+        l.remap(&[None, Some(0), Some(1)]);
+        assert_eq!((l.i.clone(), l.j.clone()), (vec![0], vec![1]));
+        assert_eq!((l.ft[0], l.a_prev[0]), (DVec2::new(0.0, 3.0), 0.25));
     }
 }

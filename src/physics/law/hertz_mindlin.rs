@@ -5,6 +5,26 @@
 //! the contact radius is a = √(R* δ), the normal force F_n = 4/3 E* √R* δ^{3/2} with stiffness
 //! S_n = 2E* a, the tangential stiffness S_t = 8G* a, and the restitution dashpots follow
 //! Tsuji's form, c = 2√(5/6) ζ √(S m*).
+//!
+//! **Tangential rescale on unloading** (`tangential_rescale`, on by default). The tangential
+//! spring is incremental: F_t ← F_t + S_t v_t Δt. With S_t = 8G* a following the overlap, a
+//! contact whose contact radius shrinks (every contact of a dissolving grain) would keep the
+//! force it built up on a larger area, more than its stiffness now carries: held at a fixed
+//! tangential displacement u_t, its F_t would stay at S_t(a_old) u_t instead of S_t(a) u_t, and a
+//! load–unload cycle could give back more energy than it took. So, as Thornton's treatment and
+//! LAMMPS's `pair_style granular … tangential mindlin_rescale/force` do, when the contact
+//! radius falls from a_old (the contact's last step) to a (now), the stored spring is scaled by
+//! S_t(a)/S_t(a_old) = a/a_old before this step's increment is added:
+//!
+//!   F_t ← F_t · a/a_old  if a < a_old (unloading),   F_t unchanged if a ≥ a_old (loading),
+//!
+//! then rotated, incremented and capped at μ F_n as usual. At a held tangential displacement
+//! the spring then follows Mindlin's no-slip value F_t = 8G* √(R* δ) u_t as δ falls (until it
+//! reaches μ F_n and slides), and its elastic energy ½ F_t²/S_t = ½ S_t u_t² falls with S_t
+//! instead of growing. On loading the new annulus of the contact carries no tangential traction
+//! yet, so the spring is left as it is. The kernel keeps each contact's a of its last step
+//! beside the spring (per grain pair and per grain–wall pair) and reuses the a it computes
+//! anyway with the overlap: the rescale costs a compare and a division, no square root.
 
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +39,14 @@ pub struct HertzMindlin {
     pub shear_modulus: f64,
     /// Poisson's ratio ν.
     pub poisson: f64,
+    /// Scale the tangential spring by a/a_old when the contact radius shrinks from a_old to a
+    /// (see the module documentation); `true` unless the scene sets it `false`.
+    #[serde(default = "rescale_default")]
+    pub tangential_rescale: bool,
+}
+
+fn rescale_default() -> bool {
+    true
 }
 
 /// The effective moduli of [`HertzMindlin`] (Pa).
@@ -32,6 +60,8 @@ pub struct HertzMindlinCoeffs {
     pub g_gg: f64,
     /// G* against a rigid wall.
     pub g_gw: f64,
+    /// [`HertzMindlin::tangential_rescale`].
+    pub rescale: bool,
 }
 
 impl ContactStyle for HertzMindlin {
@@ -50,6 +80,7 @@ impl ContactStyle for HertzMindlin {
             e_gw: e / (1.0 - nu * nu),
             g_gg: g / (2.0 * (2.0 - nu)),
             g_gw: g / (2.0 - nu),
+            rescale: self.tangential_rescale,
         }
     }
 
@@ -72,6 +103,19 @@ impl ContactStyle for HertzMindlin {
     #[inline(always)]
     fn contact_radius(rstar: f64, delta: f64) -> f64 {
         (rstar * delta).sqrt()
+    }
+
+    const KEEPS_CONTACT_RADIUS: bool = true;
+
+    /// a/a_old when the contact unloads (a < a_old) and the rescale is on, else 1: S_t ∝ a, so
+    /// this is S_t(a)/S_t(a_old) (see the module documentation). A new contact has a_old = 0.
+    #[inline(always)]
+    fn spring_scale(k: &HertzMindlinCoeffs, a_old: f64, a: f64) -> f64 {
+        if k.rescale && a < a_old {
+            a / a_old
+        } else {
+            1.0
+        }
     }
 
     /// S_n = 2E* a.

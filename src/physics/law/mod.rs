@@ -64,6 +64,19 @@ pub trait ContactStyle: Copy + Debug + PartialEq + Send + Sync + 'static {
     /// stiffnesses do not (the kernel computes it with the pair's geometry).
     fn contact_radius(rstar: f64, delta: f64) -> f64;
 
+    /// Whether the kernel keeps each contact's radius of its last step in contact for
+    /// [`ContactStyle::spring_scale`] (per pair, beside the tangential spring). A law that
+    /// leaves this `false` has no such array read or written in its hot loop.
+    const KEEPS_CONTACT_RADIUS: bool = false;
+
+    /// The factor the stored tangential spring is scaled by before this step's increment,
+    /// given the contact radius `a_old` of the contact's last step in contact (0 for a new
+    /// contact) and `a` now. Read only when [`ContactStyle::KEEPS_CONTACT_RADIUS`].
+    #[inline(always)]
+    fn spring_scale(_k: &Self::Coeffs, _a_old: f64, _a: f64) -> f64 {
+        1.0
+    }
+
     /// Normal stiffness S_n = dF_n/dδ (N/m).
     fn normal_stiffness(k: &Self::Coeffs, a: f64, wall: bool) -> f64;
 

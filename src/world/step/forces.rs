@@ -34,8 +34,7 @@ impl<D: Dim> World<D> {
             &mut self.pairs,
             &self.walls,
             &self.wall_pairs,
-            &mut self.wall_ft,
-            &mut self.wall_fn,
+            (&mut self.wall_ft, &mut self.wall_a_prev, &mut self.wall_fn),
             self.gravity,
         );
         let sums = run_blocks(team.as_deref(), n, bsz, tasks, |task| {
@@ -47,14 +46,14 @@ impl<D: Dim> World<D> {
 
 /// Cut the arrays of stage 3 into what every block reads and one task per block with its
 /// pieces of what it writes: its pairs, its wall pairs (sorted by grain: a contiguous run per
-/// block) and its grains.
+/// block) and its grains. `wall_hist` holds the wall pairs' springs, contact radii of the
+/// last step in contact and normal forces.
 fn blocks<'a, D: Dim>(
     g: &'a mut Grains<D>,
     pairs: &'a mut PairList<D>,
     walls: &'a [Wall],
     wall_pairs: &'a [(u32, u32)],
-    wall_ft: &'a mut [D::Vector],
-    wall_fn: &'a mut [f64],
+    wall_hist: (&'a mut [D::Vector], &'a mut [f64], &'a mut [f64]),
     grav: D::Vector,
 ) -> (Shared<'a, D>, Vec<BlockTask<'a, D>>) {
     let bsz = pairs.block.max(1);
@@ -75,6 +74,7 @@ fn blocks<'a, D: Dim>(
         i,
         j,
         ft,
+        a_prev,
         fn_,
         force: pforce,
         cross: pcross,
@@ -89,33 +89,46 @@ fn blocks<'a, D: Dim>(
         .map(|&g0| wall_pairs.partition_point(|&(k, _)| (k as usize) < g0))
         .collect();
     // Every split has exactly `blocks` pieces.
-    let tasks = split_mut(ft, &pair_bounds)
+    let pair_state = split_mut(ft, &pair_bounds)
         .into_iter()
+        .zip(split_mut(a_prev, &pair_bounds))
         .zip(split_mut(fn_, &pair_bounds))
         .zip(split_mut(pforce, &pair_bounds))
-        .zip(split_mut(pcross, &pair_bounds))
-        .zip(split_mut(wall_ft, &wall_bounds))
+        .zip(split_mut(pcross, &pair_bounds));
+    let (wall_ft, wall_a_prev, wall_fn) = wall_hist;
+    let wall_state = split_mut(wall_ft, &wall_bounds)
+        .into_iter()
+        .zip(split_mut(wall_a_prev, &wall_bounds))
         .zip(split_mut(wall_fn, &wall_bounds))
-        .zip(split_mut(force, &grain_bounds))
+        .zip(wall_bounds.iter().copied());
+    let grain_state = split_mut(force, &grain_bounds)
+        .into_iter()
         .zip(split_mut(torque, &grain_bounds))
-        .zip(split_mut(sum_fn, &grain_bounds))
-        .zip(wall_bounds.iter().copied())
+        .zip(split_mut(sum_fn, &grain_bounds));
+    let tasks = pair_state
+        .zip(wall_state)
+        .zip(grain_state)
         .enumerate()
-        .map(
-            |(b, (((((((((ft, fn_), pf), pc), wft), wfn), f), t), s), wq0))| BlockTask {
+        .map(|(b, ((pair, wall), grain))| {
+            let ((((ft, pa), fn_), pf), pc) = pair;
+            let (((wft, wa), wfn), wq0) = wall;
+            let ((f, t), s) = grain;
+            BlockTask {
                 b,
                 ft,
+                pa,
                 fn_,
                 pf,
                 pc,
                 wq0,
                 wft,
+                wa,
                 wfn,
                 f,
                 t,
                 s,
-            },
-        )
+            }
+        })
         .collect();
     let view = KernelView {
         pos,

@@ -11,10 +11,14 @@
 //!    roots and divisions overlap; pairs apart, 40 % of a Verlet list, cost none);
 //! 3. [`window_forces`]: the forces of those that touch (δ > 0, the exact test), in pair
 //!    order, so the same additions in the same order as one pair at a time.
+//!
+//! A law that [keeps the contact radius](ContactStyle::KEEPS_CONTACT_RADIUS) (Hertz–Mindlin, for
+//! its tangential rescale) reads each touching pair's radius of the last step in pass 3, before
+//! overwriting it with the one pass 2 computed; for any other law that array is never touched.
 
 use super::super::Wall;
 use crate::math::{Dim, VectorOps};
-use crate::physics::{ContactStyle, LawConsts, PairInput, PairOutput, pair_force, pair_force_a};
+use crate::physics::{ContactStyle, LawConsts, PairInput, PairOutput, pair_force_a};
 
 /// Pairs per window of the grain–grain kernel.
 const WINDOW: usize = 16;
@@ -48,14 +52,18 @@ pub(super) struct Shared<'a, D: Dim> {
 pub(super) struct BlockTask<'a, D: Dim> {
     /// The block.
     pub(super) b: usize,
-    /// Its pairs' tangential springs, normal forces, and forces and n × F_t for cross pairs.
+    /// Its pairs' tangential springs, contact radii of the last step in contact, normal
+    /// forces, and forces and n × F_t for cross pairs.
     pub(super) ft: &'a mut [D::Vector],
+    pub(super) pa: &'a mut [f64],
     pub(super) fn_: &'a mut [f64],
     pub(super) pf: &'a mut [D::Vector],
     pub(super) pc: &'a mut [D::Angular],
-    /// Its first wall pair, and its wall pairs' tangential springs and normal forces.
+    /// Its first wall pair, and its wall pairs' tangential springs, contact radii of the last
+    /// step in contact and normal forces.
     pub(super) wq0: usize,
     pub(super) wft: &'a mut [D::Vector],
+    pub(super) wa: &'a mut [f64],
     pub(super) wfn: &'a mut [f64],
     /// Its grains' force, torque and ΣF_N.
     pub(super) f: &'a mut [D::Vector],
@@ -172,6 +180,7 @@ fn window_forces<S: ContactStyle, D: Dim>(
     let base = task.b * sh.bsz;
     let end = base + task.f.len();
     let (ft_b, fn_b, pf_b, pc_b) = (&mut *task.ft, &mut *task.fn_, &mut *task.pf, &mut *task.pc);
+    let pa_b = &mut *task.pa;
     let (f_b, t_b, s_b) = (&mut *task.f, &mut *task.t, &mut *task.s);
     for t in 0..nt {
         let (k, (n, delta, a)) = (near[t], geo[t]);
@@ -180,8 +189,15 @@ fn window_forces<S: ContactStyle, D: Dim>(
         if !(delta > 0.0) {
             continue;
         }
+        // The contact radius of the pair's last step in contact, replaced by this step's.
+        let a_old = if S::KEEPS_CONTACT_RADIUS {
+            std::mem::replace(&mut pa_b[k], a)
+        } else {
+            0.0
+        };
+        let hist = (old_ft[t], a_old);
         // SAFETY: as in `window_near`.
-        let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, a, old_ft[t]) };
+        let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, a, hist) };
         let fpos = out.fn_.max(0.0);
         // SAFETY: i lies in this block (block_start), so i − base < f_b.len(); j − base is
         // used only when j < end. radius has every grain.
@@ -252,7 +268,7 @@ unsafe fn pair_contact<S: ContactStyle, D: Dim>(
     n: D::Vector,
     delta: f64,
     a: f64,
-    ft_old: D::Vector,
+    (ft_old, a_old): (D::Vector, f64),
 ) -> PairOutput<D> {
     debug_assert!(i < v.pos.len() && j < v.pos.len());
     // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
@@ -282,6 +298,7 @@ unsafe fn pair_contact<S: ContactStyle, D: Dim>(
         rstar: 0.0,
         mstar,
         ft_old,
+        a_old,
         mu: c.mu,
         wall: false,
     };
@@ -299,7 +316,7 @@ pub(super) fn block_walls<S: ContactStyle, D: Dim>(
     let (view, walls, wall_pairs) = (&sh.view, sh.walls, sh.wall_pairs);
     let base = task.b * sh.bsz;
     let wq0 = task.wq0;
-    let (wft_b, wfn_b) = (&mut *task.wft, &mut *task.wfn);
+    let (wft_b, wa_b, wfn_b) = (&mut *task.wft, &mut *task.wa, &mut *task.wfn);
     let (f_b, t_b, s_b) = (&mut *task.f, &mut *task.t, &mut *task.s);
     let mut sums = vec![WallSum::default(); walls.len()];
     for q in 0..wft_b.len() {
@@ -316,6 +333,12 @@ pub(super) fn block_walls<S: ContactStyle, D: Dim>(
         let nrm = D::unit(wall.axis) * (-wall.side.inward());
         let vwall = D::unit(wall.axis) * wall.velocity;
         let vrel = vwall - (view.vel[k] + D::ang_cross(view.omega[k], nrm * r));
+        let a = S::contact_radius(r, -gap);
+        let a_old = if S::KEEPS_CONTACT_RADIUS {
+            std::mem::replace(&mut wa_b[q], a)
+        } else {
+            0.0
+        };
         let input = PairInput::<D> {
             n: nrm,
             delta: -gap,
@@ -323,10 +346,11 @@ pub(super) fn block_walls<S: ContactStyle, D: Dim>(
             rstar: r,
             mstar: view.mass[k],
             ft_old: wft_b[q],
+            a_old,
             mu: wall.friction,
             wall: true,
         };
-        let out = pair_force(c, &input);
+        let out = pair_force_a(c, &input, a);
         let li = k - base;
         f_b[li] += out.force_i;
         t_b[li] += out.cross * r;

@@ -26,7 +26,14 @@ impl<D: Dim> World<D> {
             }
         }
         let (oi, ow): (Vec<u32>, Vec<u32>) = self.wall_pairs.iter().copied().unzip();
-        self.wall_ft = super::super::neighbours::carry_history(&oi, &ow, &self.wall_ft, &wi, &ww);
+        (self.wall_ft, self.wall_a_prev) = super::super::neighbours::carry_history(
+            &oi,
+            &ow,
+            &self.wall_ft,
+            &self.wall_a_prev,
+            &wi,
+            &ww,
+        );
         self.wall_fn = vec![0.0; wi.len()];
         self.wall_pairs = wi.into_iter().zip(ww).collect();
         self.build_pos.clone_from(&g.pos);
