@@ -198,6 +198,36 @@ fn bad_scenes_get_clear_errors() {
         ),
     );
     assert_fails_with(&psdem(&["check", &scene], &d), "not finite");
+    // Two grains at one position (lines 3 and 5, the header being line 1) never touch.
+    std::fs::write(
+        &csv,
+        "x,y,r\n0.002,0.002,1e-3\n0.006,0.002,1e-3\n0.004,0.006,1e-3\n0.006,0.002,1e-3\n",
+    )
+    .expect("write");
+    for args in [vec!["check", &scene], vec!["run", &scene, "--no-record"]] {
+        assert_fails_with(
+            &psdem(&args, &d),
+            "bad.csv lines 3 and 5 (grains 2 and 4) put two grains at the same position",
+        );
+    }
+    // Sizes that feed allocations are bounded before any work: the placement grid (box size
+    // over grain size; 1e300 once overflowed its cell count, 1e4 asked for petabytes) and the
+    // strain grid (a slender box); the limits are in the messages.
+    let tiny = write("huge.toml", TINY);
+    for (command, size) in [("check", "[1e300, 1e300]"), ("run", "[1e4, 1e4]")] {
+        let set = format!("box.size={size}");
+        let mut args = vec![command, &tiny, "--set", &set];
+        if command == "run" {
+            args.push("--no-record");
+        }
+        let out = psdem(&args, &d);
+        assert_fails_with(&out, "box.size: the box is");
+        assert_fails_with(&out, "allowed (16 per grain + 2^20)");
+    }
+    std::fs::write(&csv, "x,y,r\n0.005,0.005,1e-3\n").expect("write");
+    let out = psdem(&["check", &scene, "--set", "box.size=[0.01, 1e3]"], &d);
+    assert_fails_with(&out, "box.size: the box is 100000 times taller than wide");
+    assert_fails_with(&out, "16777216 (4096²) allowed");
     assert_fails_with(
         &psdem(&["run", "--threads", "x", &scene], &d),
         "invalid value",

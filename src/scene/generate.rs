@@ -47,9 +47,25 @@ impl Rng {
     }
 }
 
+/// The most cells the grid of [`random_placement`] may have for `count` grains: 16 per grain
+/// plus 2^20 (a packing at random-placement density needs about 1.6 per grain; each cell costs
+/// 24 bytes, so the limit keeps the grid within a few hundred bytes per grain).
+pub fn placement_cell_limit(count: usize) -> f64 {
+    16.0 * count as f64 + (1u64 << 20) as f64
+}
+
+/// The cells of [`random_placement`]'s grid over a box of `size` for grains of final radius up
+/// to `r_max` placed at `scale`: one cell per 2 r_max scale along each axis (at least one).
+/// A float, so that no box can overflow it (never NaN: each factor is at least 1).
+pub fn placement_cells(r_max: f64, scale: f64, size: &[f64]) -> f64 {
+    let h = 2.0 * r_max * scale;
+    size.iter().map(|&s| (s / h).floor().max(1.0)).product()
+}
+
 /// Place `count` grains with final radii uniform in [r_min, r_max], scaled by `scale`, at
 /// random non-overlapping positions inside `size` (walls at 0 and `size`). Largest first, so
-/// the hard ones go in while there is room.
+/// the hard ones go in while there is room. A box whose grid would exceed
+/// [`placement_cell_limit`] is an error (the scene's validation reports it first).
 pub fn random_placement(
     count: usize,
     r_min: f64,
@@ -63,6 +79,13 @@ pub fn random_placement(
         .map(|_| rng.range(r_min, r_max.max(r_min)))
         .collect();
     finals.sort_by(|a, b| b.total_cmp(a));
+    let cells = placement_cells(r_max, scale, size);
+    if cells > placement_cell_limit(count) {
+        return Err(format!(
+            "the box would need a placement grid of {cells:.3e} cells, more than the {:.0} allowed for {count} grains",
+            placement_cell_limit(count)
+        ));
+    }
     let h = 2.0 * r_max * scale;
     let dims: Vec<usize> = size
         .iter()
@@ -141,8 +164,52 @@ pub fn random_placement(
     Ok(out)
 }
 
+/// Centres closer than this fraction of the smaller radius count as the same position.
+pub const COINCIDENT: f64 = 1e-9;
+
+/// The first grain (in order) whose centre lies within [`COINCIDENT`] of the smaller radius of
+/// an earlier grain's centre, as `(earlier, later)` indices. Such grains never get a contact
+/// (coincident centres have no normal) or get an absurd one (a normal from rounding). Grains
+/// are binned on a grid of cells [`COINCIDENT`] × the largest radius wide, so each is compared
+/// with those in its 3³ cells only.
+pub fn coincident(points: &[([f64; 3], f64)]) -> Option<(usize, usize)> {
+    let r_max = points.iter().map(|p| p.1).fold(0.0, f64::max);
+    let cell = COINCIDENT * r_max;
+    if !(cell > 0.0 && cell.is_finite()) {
+        return None;
+    }
+    // Coordinates beyond ±9e18 cells saturate into the edge cells: still compared exactly.
+    let key = |p: &[f64; 3]| p.map(|x| (x / cell).floor() as i64);
+    let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> = Default::default();
+    for (k, (p, r)) in points.iter().enumerate() {
+        let c = key(p);
+        for dz in -1..=1i64 {
+            for dy in -1..=1i64 {
+                for dx in -1..=1i64 {
+                    let n = [
+                        c[0].saturating_add(dx),
+                        c[1].saturating_add(dy),
+                        c[2].saturating_add(dz),
+                    ];
+                    for &j in grid.get(&n).into_iter().flatten() {
+                        let (q, rq) = &points[j];
+                        let d2: f64 = (0..3).map(|a| (p[a] - q[a]).powi(2)).sum();
+                        let tol = COINCIDENT * r.min(*rq);
+                        if d2 < tol * tol {
+                            return Some((j, k));
+                        }
+                    }
+                }
+            }
+        }
+        grid.entry(c).or_default().push(k);
+    }
+    None
+}
+
 /// Read grains from a CSV file with a header naming the columns `x,y,z,r` (any order, extra
-/// columns ignored; `z` may be left out in 2D). Returns `[x, y, z, r]` rows.
+/// columns ignored; `z` may be left out in 2D). Returns `[x, y, z, r]` rows. Two grains at the
+/// same position ([`coincident`]) are an error naming both lines.
 pub fn read_csv(path: &Path, dim: usize) -> Result<Vec<[f64; 4]>, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
@@ -178,6 +245,7 @@ pub fn read_csv(path: &Path, dim: usize) -> Result<Vec<[f64; 4]>, String> {
     );
     let cz = col("z");
     let mut rows = Vec::new();
+    let mut line_of = Vec::new();
     for (ln, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let get = |c: usize, n: &str| -> Result<f64, String> {
@@ -214,6 +282,25 @@ pub fn read_csv(path: &Path, dim: usize) -> Result<Vec<[f64; 4]>, String> {
             ));
         }
         rows.push([get(cx, "x")?, get(cy, "y")?, z, r]);
+        line_of.push(ln + 1);
+    }
+    let points: Vec<([f64; 3], f64)> = rows.iter().map(|g| ([g[0], g[1], g[2]], g[3])).collect();
+    if let Some((a, b)) = coincident(&points) {
+        let (p, q) = (rows[a], rows[b]);
+        return Err(format!(
+            "{} lines {} and {} (grains {} and {}) put two grains at the same position: ({}, {}, {}) and ({}, {}, {}), closer than {COINCIDENT:e} of their radius; coincident grains cannot touch, remove one",
+            path.display(),
+            line_of[a],
+            line_of[b],
+            a + 1,
+            b + 1,
+            p[0],
+            p[1],
+            p[2],
+            q[0],
+            q[1],
+            q[2],
+        ));
     }
     Ok(rows)
 }
@@ -247,6 +334,35 @@ mod tests {
     }
 
     #[test]
+    fn coincident_centres_are_found_exactly_or_within_1e_9_of_the_radius() {
+        let g = |x: f64, y: f64| ([x, y, 0.0], 1e-3);
+        assert_eq!(coincident(&[g(0.0, 0.0), g(2e-3, 0.0), g(4e-3, 0.0)]), None);
+        let same = [g(0.0, 0.0), g(2e-3, 0.0), g(4e-3, 0.0), g(2e-3, 0.0)];
+        assert_eq!(coincident(&same), Some((1, 3)));
+        // 0.5e-12 m apart is within 1e-9 × 1 mm; 2e-12 m apart is not.
+        assert_eq!(
+            coincident(&[g(1.0, 1.0), g(1.0 + 0.5e-12, 1.0)]),
+            Some((0, 1))
+        );
+        assert_eq!(coincident(&[g(1.0, 1.0), g(1.0 + 2e-12, 1.0)]), None);
+        // Across a cell boundary of the grid.
+        let c = COINCIDENT * 1e-3;
+        assert_eq!(
+            coincident(&[g(c * 0.9999, 0.0), g(c * 1.0001, 0.0)]),
+            Some((0, 1))
+        );
+    }
+
+    #[test]
+    fn a_huge_box_is_an_error_not_a_huge_grid() {
+        for side in [1e4, 1e300] {
+            let e = random_placement(10, 1.0e-3, 1.0e-3, 1.0, &[side, side], &mut Rng::new(1))
+                .expect_err("too big");
+            assert!(e.contains("placement grid"), "{e}");
+        }
+    }
+
+    #[test]
     fn csv_errors_name_the_line_and_column() {
         let dir = std::env::temp_dir().join(format!("psdem-csv-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("tmp");
@@ -262,5 +378,9 @@ mod tests {
                 .expect_err("short")
                 .contains("missing column")
         );
+        // Line numbers count the header and skip comments and blank lines.
+        std::fs::write(&p, "x,y,r\n0,0,1\n# a comment\n\n5,0,1\n0,0,1\n").expect("write");
+        let e = read_csv(&p, 2).expect_err("coincident");
+        assert!(e.contains("lines 2 and 6 (grains 1 and 3)"), "{e}");
     }
 }

@@ -10,7 +10,8 @@ mod generate;
 pub use build::build_world;
 pub use build::default_fraction;
 pub use file::*;
-pub use generate::{GrainInit, Rng, read_csv};
+pub use generate::{COINCIDENT, GrainInit, Rng, coincident, read_csv};
+use generate::{placement_cell_limit, placement_cells};
 
 use std::path::{Path, PathBuf};
 
@@ -101,6 +102,16 @@ impl Scene {
                     .iter()
                     .filter_map(|s| s.split_once('=').map(|(k, _)| k.trim()))
                     .find(|k| k.rsplit('.').next().is_some_and(|leaf| msg.contains(leaf)))
+                    .or_else(|| {
+                        // A type error quotes the value instead ("invalid type: string …").
+                        sets.iter()
+                            .filter_map(|s| s.split_once('='))
+                            .find(|(_, v)| {
+                                let v = v.trim().trim_matches('"');
+                                !v.is_empty() && msg.contains(&format!("\"{v}\""))
+                            })
+                            .map(|(k, _)| k.trim())
+                    })
                     .map_or_else(|| "--set".to_owned(), |k| k.to_owned());
                 err(
                     &key,
@@ -295,6 +306,28 @@ impl Scene {
         if let Err(crate::record::RecordError::Config(msg)) = f.record.validate() {
             return Err(self.err("record", msg));
         }
+        self.validate_strain_grid(dim)
+    }
+
+    /// The strain grid of a vertical slice has `record.strain_cells` (at least 8) cells across
+    /// a horizontal axis and as many as the box's aspect ratio makes up the vertical: at most
+    /// [`MAX_STRAIN_CELLS`] in all.
+    fn validate_strain_grid(&self, dim: usize) -> Result<(), SceneError> {
+        let size = &self.file.domain.size;
+        let across = self.file.record.strain_cells.max(8) as f64;
+        for (a, &width) in size.iter().enumerate().take(dim - 1) {
+            let up = (across * size[dim - 1] / width).round().max(1.0);
+            if across * up > MAX_STRAIN_CELLS as f64 {
+                return Err(self.err(
+                    "box.size",
+                    format!(
+                        "the box is {} times taller than wide along axis {a}: its strain grid (record.strain_cells = {across} across) would have {across} × {} cells, more than the {MAX_STRAIN_CELLS} (4096²) allowed; use a less slender box or fewer record.strain_cells",
+                        big(size[dim - 1] / width),
+                        big(up)
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -306,12 +339,7 @@ impl Scene {
                 r_max,
                 initial_scale,
             } => {
-                if *count > 10_000_000 {
-                    return Err(self.err(
-                        "grains.count",
-                        format!("{count} grains is more than psdem handles (10 million)"),
-                    ));
-                }
+                self.grain_count("grains.count", *count)?;
                 if !(r_min.is_finite() && *r_min > 0.0) {
                     return Err(self.err(
                         "grains.r_min",
@@ -353,11 +381,30 @@ impl Scene {
                         ));
                     }
                 }
+                let cells = placement_cells(*r_max, *initial_scale, size);
+                let limit = placement_cell_limit(*count);
+                if cells > limit {
+                    let across: Vec<String> = size
+                        .iter()
+                        .map(|&s| big(s / (2.0 * r_max * initial_scale)))
+                        .collect();
+                    return Err(self.err(
+                        "box.size",
+                        format!(
+                            "the box is {} grain diameters (2 × r_max × initial_scale) across: placing {count} grains needs a grid of {} cells, more than the {limit:.0} allowed (16 per grain + 2^20); use a smaller box or more grains",
+                            across.join(" × "),
+                            big(cells)
+                        ),
+                    ));
+                }
             }
             GrainsSpec::Csv { path } => {
-                read_csv(&self.resolve(path), dim).map_err(|m| self.err("grains.path", m))?;
+                let rows =
+                    read_csv(&self.resolve(path), dim).map_err(|m| self.err("grains.path", m))?;
+                self.grain_count("grains.path", rows.len())?;
             }
             GrainsSpec::List { list } => {
+                self.grain_count("grains.list", list.len())?;
                 for (k, g) in list.iter().enumerate() {
                     let key = format!("grains.list[{k}]");
                     if g.pos.len() != dim || g.pos.iter().any(|v| !v.is_finite()) {
@@ -386,7 +433,35 @@ impl Scene {
                         ));
                     }
                 }
+                let points: Vec<([f64; 3], f64)> = list
+                    .iter()
+                    .map(|g| {
+                        let mut p = [0.0; 3];
+                        p[..dim].copy_from_slice(&g.pos);
+                        (p, g.r)
+                    })
+                    .collect();
+                if let Some((a, b)) = coincident(&points) {
+                    return Err(self.err(
+                        &format!("grains.list[{b}].pos"),
+                        format!(
+                            "{:?} is the position of grains.list[{a}] (closer than {COINCIDENT:e} of their radius); coincident grains cannot touch, remove one",
+                            list[b].pos
+                        ),
+                    ));
+                }
             }
+        }
+        Ok(())
+    }
+
+    /// At most [`MAX_GRAINS`] grains.
+    fn grain_count(&self, key: &str, count: usize) -> Result<(), SceneError> {
+        if count > MAX_GRAINS {
+            return Err(self.err(
+                key,
+                format!("{count} grains is more than psdem handles ({MAX_GRAINS})"),
+            ));
         }
         Ok(())
     }
@@ -399,6 +474,22 @@ impl Scene {
         }
     }
 }
+
+/// A count or ratio for a message: whole below a million, else in scientific notation.
+fn big(x: f64) -> String {
+    if x < 1e6 {
+        format!("{x:.0}")
+    } else {
+        format!("{x:.3e}")
+    }
+}
+
+/// The most grains a scene may hold (any source).
+pub const MAX_GRAINS: usize = 10_000_000;
+
+/// The most cells of a strain grid (4096², `record.strain_cells`' largest value on a square
+/// box).
+pub const MAX_STRAIN_CELLS: usize = 4096 * 4096;
 
 /// Wall indices (2 per axis: lower then upper, axis by axis) that a name refers to.
 pub fn wall_indices(name: &str, dim: usize) -> Option<Vec<usize>> {
@@ -552,6 +643,17 @@ size = [0.02, 0.02]
         assert!(e.to_string().contains("not a valid scene"), "{e}");
         let e = load(&format!("{MIN}\nbogus = 1\n"), &[]).expect_err("unknown key");
         assert!(e.to_string().contains("bogus"), "{e}");
+        // A type error quotes the value, not the key: the key comes from the value.
+        let e = load(MIN, &["protocol.hr=yes"]).expect_err("wrong type");
+        assert_eq!(e.key, "protocol.hr", "{e}");
+        // Coincident grains of a list name the later one and the earlier one.
+        let list = MIN.replace(
+            "source = \"generate\"\ncount = 50\nr_min = 0.4e-3\nr_max = 0.6e-3",
+            "source = \"list\"\nlist = [{ pos = [0.01, 0.01], r = 1e-3 }, { pos = [0.004, 0.01], r = 1e-3 }, { pos = [0.01, 0.01], r = 1e-3 }]",
+        );
+        let e = load(&list, &[]).expect_err("coincident");
+        assert_eq!(e.key, "grains.list[2].pos", "{e}");
+        assert!(e.message.contains("grains.list[0]"), "{e}");
         let e = load(MIN, &["dissolution.beta=\"two\""]).expect_err("wrong type");
         assert!(
             e.to_string().contains("beta") || e.to_string().contains("float"),
