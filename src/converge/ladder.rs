@@ -415,19 +415,7 @@ fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Ru
         };
         all.push(Rung::new(format!("tol_x{f}"), Factor::Tolerance, v));
     }
-    for &f in &ladder.fraction {
-        let wanted = base.time_step * f;
-        if wanted > cap {
-            notes.push(format!(
-                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
-            ));
-        }
-        let v = Values {
-            time_step: wanted.min(cap),
-            ..r
-        };
-        all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
-    }
+    time_step_rungs(base, ladder, r, &mut all, notes);
     if ladder.staged_row {
         let v = Values {
             alpha: base.alpha,
@@ -441,6 +429,31 @@ fn rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Ru
     }
     seed_rungs(base, ladder, r, &mut all)?;
     Ok(all)
+}
+
+/// The time-step rows at the reference's values `r`, each fraction capped at the contact
+/// law's cap (with a note when it is).
+fn time_step_rungs(
+    base: &Base,
+    ladder: &Ladder,
+    r: Values,
+    all: &mut Vec<Rung>,
+    notes: &mut Vec<String>,
+) {
+    let cap = time_step_cap(base, ladder);
+    for &f in &ladder.fraction {
+        let wanted = base.time_step * f;
+        if wanted > cap {
+            notes.push(format!(
+                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
+            ));
+        }
+        let v = Values {
+            time_step: wanted.min(cap),
+            ..r
+        };
+        all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
+    }
 }
 
 /// The seed rows at the reference's values `r`.
@@ -464,7 +477,6 @@ fn seed_rungs(base: &Base, ladder: &Ladder, r: Values, all: &mut Vec<Rung>) -> R
 /// dissolves the same packing and the errors are the dissolution's alone), the target rows,
 /// the time-step rows, the staged scheme at the scene's values, and the seeds.
 fn continuous_rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Result<Vec<Rung>> {
-    let cap = time_step_cap(base, ladder);
     let r = Values {
         alpha: base.alpha,
         tolerance: base.tolerance,
@@ -481,19 +493,7 @@ fn continuous_rungs(base: &Base, ladder: &Ladder, notes: &mut Vec<String>) -> Re
         };
         all.push(Rung::new(format!("target_x{f}"), Factor::Target, v));
     }
-    for &f in &ladder.fraction {
-        let wanted = base.time_step * f;
-        if wanted > cap {
-            notes.push(format!(
-                "dt_x{f}: the time-step fraction {wanted:.3} is capped at {cap}"
-            ));
-        }
-        let v = Values {
-            time_step: wanted.min(cap),
-            ..r
-        };
-        all.push(Rung::new(format!("dt_x{f}"), Factor::TimeStep, v));
-    }
+    time_step_rungs(base, ladder, r, &mut all, notes);
     if ladder.staged_row {
         let v = Values { target: None, ..r };
         all.push(Rung::new("staged".into(), Factor::Scheme, v));
