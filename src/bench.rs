@@ -29,6 +29,8 @@ pub struct BenchOptions {
     pub steps: u64,
     /// Threads (≥ 1).
     pub threads: usize,
+    /// Run the contact kernel's baseline copy even where the CPU has AVX2 (the same results).
+    pub scalar: bool,
 }
 
 /// What a benchmark measured.
@@ -57,6 +59,8 @@ pub struct BenchResult {
     /// Per-stage seconds of the timed part: integrate, neighbours, contacts, servo (the
     /// counters of [`crate::world::StageTimes`]).
     pub stage_seconds: [f64; 4],
+    /// The contact kernel's copy that ran: `avx2` or `baseline`.
+    pub kernel: &'static str,
 }
 
 /// Run the benchmark.
@@ -181,6 +185,12 @@ fn bench_dim<D: Dim>(
 ) -> Result<BenchResult> {
     let mut world = build_world::<D>(scene, rows)?;
     world.parallel = opts.threads > 1;
+    world.wide_kernel = !opts.scalar;
+    let kernel = if world.wide_kernel && crate::world::wide_kernel_available() {
+        "avx2"
+    } else {
+        "baseline"
+    };
     // In chunks of at most `CHUNK` steps, as the protocol's equilibration runs them.
     let run = |world: &mut World<D>, n: u64| {
         let mut left = n;
@@ -214,6 +224,7 @@ fn bench_dim<D: Dim>(
             t.contacts - times0.contacts,
             t.servo - times0.servo,
         ],
+        kernel,
     })
 }
 

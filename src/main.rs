@@ -117,6 +117,9 @@ enum Command {
         /// Threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Run the contact kernel's baseline copy even where the CPU has AVX2.
+        #[arg(long)]
+        scalar: bool,
     },
     /// Open the live explorer on a scene.
     Explore {
@@ -340,6 +343,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
             relax,
             steps,
             threads,
+            scalar,
         }) => {
             let scene = load(&scene, &[])?;
             let r = bench(
@@ -350,6 +354,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                     relax,
                     steps,
                     threads,
+                    scalar,
                 },
             )?;
             let [i, n, c, w] = r.stage_seconds;
@@ -367,7 +372,8 @@ fn dispatch(cli: Cli) -> Result<ExitCode> {
                 r.seconds
             );
             println!(
-                "stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} servo={w:.3}"
+                "stage_seconds integrate={i:.3} neighbours={n:.3} contacts={c:.3} servo={w:.3} kernel={}",
+                r.kernel
             );
             println!("particle_steps_per_s={:.4e}", r.particle_steps_per_s);
             Ok(ExitCode::SUCCESS)

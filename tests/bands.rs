@@ -435,3 +435,40 @@ fn the_localisation_index_grows_with_the_band() {
     // Wherever a band is found, the index is above the contrast the test asks for.
     assert!(rows.iter().all(|r| r.2 == 0 || r.1 > 0.5), "{rows:?}");
 }
+
+/// The measurement runs on the run's threads (the strain fit per grain, the orientation scans
+/// and the strip refinement in parallel, each chosen in order): an X of conjugate bands in 2D
+/// and a plane in 3D give the same tensors and the same bands, to the bit, on 1 and 3 threads.
+#[test]
+fn the_band_measurement_is_the_same_on_one_and_three_threads() {
+    let in_pool = |threads: usize, job: &(dyn Fn() -> String + Sync)| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(job)
+    };
+    let pos = lattice_2d(60, 60, 5);
+    let c = DVec2::splat(30.0);
+    let moved = moved_2d(&pos, 6, |p| {
+        zone_2d(p, c, 56.0, 8.0) + zone_2d(p, c, 124.0, 8.0)
+    });
+    let radius = vec![0.5; pos.len()];
+    let two_d = || {
+        let eps = strain_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS);
+        let found = bands_2d(&pos, &moved, DVec2::splat(60.0));
+        // `{:?}` of f64 prints the shortest text that reads back to the same bits.
+        format!("{eps:?} {found:?}")
+    };
+    let (one, three) = (in_pool(1, &two_d), in_pool(3, &two_d));
+    assert!(one.contains("angle_deg"), "two bands expected: {one}");
+    assert_eq!(one, three);
+    let pos3 = lattice_3d(16, 13);
+    let moved3 = moved_3d(&pos3, 14, |p| {
+        plane_zone(p, DVec3::splat(8.0), 56.0, 30.0, 6.0)
+    });
+    let three_d = || format!("{:?}", bands_3d(&pos3, &moved3, 16));
+    let (one, three) = (in_pool(1, &three_d), in_pool(3, &three_d));
+    assert!(one.contains("Plane"), "a plane expected: {one}");
+    assert_eq!(one, three);
+}

@@ -378,6 +378,17 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
 /// As [`state_after`], the steps taken by `World::steps` in chunks cycling through `chunks`,
 /// with the top wall a servo wall at 10 kPa when `servo`.
 fn state_in_chunks<D: Dim>(threads: usize, steps: usize, chunks: &[u64], servo: bool) -> Vec<u64> {
+    state_of::<D>(threads, steps, chunks, servo, true)
+}
+
+/// As [`state_in_chunks`], the contact kernel's AVX2 copy allowed (`wide`) or not.
+fn state_of<D: Dim>(
+    threads: usize,
+    steps: usize,
+    chunks: &[u64],
+    servo: bool,
+    wide: bool,
+) -> Vec<u64> {
     let dim = D::DIM as u8;
     let (size, law) = if dim == 2 {
         ("[0.06, 0.06]", "{ style = \"linear\", kn = 1e8, ks = 1e8 }")
@@ -398,6 +409,7 @@ fn state_in_chunks<D: Dim>(threads: usize, steps: usize, chunks: &[u64], servo: 
     pool.install(|| {
         let mut w = world::<D>(&s);
         w.parallel = threads > 1;
+        w.wide_kernel = wide;
         if servo {
             for wall in &mut w.walls {
                 if wall.axis == D::VERTICAL && wall.side == Side::Upper {
@@ -465,6 +477,27 @@ fn one_two_and_three_threads_give_bitwise_identical_states() {
     let a = state_after::<D3>(1, 600);
     let b = state_after::<D3>(2, 600);
     assert!(a == b, "3D: 1 and 2 threads differ");
+}
+
+#[test]
+fn the_avx2_kernel_gives_the_bits_of_the_baseline_kernel() {
+    // The contact kernel's copy compiled for AVX2 runs the same IEEE operations lane by lane;
+    // on a CPU without AVX2 both runs take the baseline copy (and the test says so).
+    if !psdem::world::wide_kernel_available() {
+        eprintln!("this CPU has no AVX2: both runs use the baseline kernel");
+    }
+    let a = state_of::<D2>(1, 1500, &[1], true, false);
+    let b = state_of::<D2>(1, 1500, &[1], true, true);
+    assert!(
+        a == b,
+        "2D linear: the AVX2 kernel differs from the baseline"
+    );
+    let a = state_of::<D3>(1, 600, &[1], true, false);
+    let b = state_of::<D3>(2, 600, &[1], true, true);
+    assert!(
+        a == b,
+        "3D Hertz–Mindlin: the AVX2 kernel differs from the baseline"
+    );
 }
 
 /// Regression: removing grains compacted the pair list's springs but not its normal forces, so

@@ -24,6 +24,7 @@
 use std::collections::VecDeque;
 
 use glam::{DMat3, DVec3};
+use rayon::prelude::*;
 
 use crate::math::{Dim, VectorOps};
 
@@ -156,12 +157,15 @@ fn strains_where<D: Dim>(
     pos: &[D::Vector],
     radius: &[f64],
     neighbourhood: f64,
-    select: impl Fn(usize) -> bool,
+    select: impl Fn(usize) -> bool + Sync,
 ) -> Vec<Option<Tensor3>> {
     let n = ref_pos.len().min(pos.len()).min(radius.len());
     let present = |k: usize| k < n && radius[k] > 0.0;
     let cells = CellList::<D>::new(&ref_pos[..n], present, neighbourhood);
+    // Each grain's fit reads only the positions: in parallel on the run's threads, the same
+    // numbers on any number of them.
     (0..n)
+        .into_par_iter()
         .map(|i| {
             let wanted = present(i) && select(i) && neighbourhood > 0.0;
             if wanted {

@@ -106,31 +106,93 @@ pub fn pair_force_a<S: ContactStyle, D: Dim>(
     p: &PairInput<D>,
     a: f64,
 ) -> PairOutput<D> {
-    let vn = p.vrel.dot(p.n);
-    let vt = p.vrel - p.n * vn;
-    let kn = S::normal_stiffness(&c.law, a, p.wall);
-    let kt = S::tangential_stiffness(&c.law, a, p.wall);
-    let (cn, ct) = S::dashpots(c, kn, kt, a, p.mstar);
-    let f_el = S::normal_force(kn, p.delta);
-    // Approaching (vn < 0) the dashpot adds to the repulsion.
-    let fn_ = f_el - cn * vn;
+    let k = pair_coeffs(c, a, p.mstar, p.wall);
+    let scale = if S::KEEPS_CONTACT_RADIUS {
+        S::spring_scale(&c.law, p.a_old, a)
+    } else {
+        1.0
+    };
+    pair_force_with(c, p, k, scale)
+}
 
-    // Rotate the spring into the current tangent plane, keeping its magnitude. The projection
-    // shortens it by O(θ²) for a frame that turned by θ; the magnitude is restored only when that
-    // is measurable (a relative 1e-12), which spares a square root in quasi-static contacts.
+/// The stiffnesses and dashpots of a contact: what [`pair_force_with`] needs of the law beyond
+/// the overlap, a function of the contact radius and effective mass alone.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairCoeffs {
+    /// Normal stiffness S_n (N/m).
+    pub kn: f64,
+    /// Tangential stiffness S_t (N/m).
+    pub kt: f64,
+    /// Normal and tangential dashpots (N s/m).
+    pub cn: f64,
+    pub ct: f64,
+}
+
+/// [`PairCoeffs`] at contact radius `a` and effective mass `mstar`. Straight-line code, so the
+/// kernel can compute it for a window of pairs at once (its square roots side by side).
+#[inline(always)]
+pub fn pair_coeffs<S: ContactStyle>(
+    c: &LawConsts<S>,
+    a: f64,
+    mstar: f64,
+    wall: bool,
+) -> PairCoeffs {
+    let kn = S::normal_stiffness(&c.law, a, wall);
+    let kt = S::tangential_stiffness(&c.law, a, wall);
+    let (cn, ct) = S::dashpots(c, kn, kt, a, mstar);
+    PairCoeffs { kn, kt, cn, ct }
+}
+
+/// [`pair_force_a`] from the contact's [`PairCoeffs`] and the factor its stored spring is
+/// scaled by first ([`ContactStyle::spring_scale`]; 1 for a law that does not keep the contact
+/// radius). The same operations in the same order: the same bits.
+#[inline(always)]
+pub fn pair_force_with<S: ContactStyle, D: Dim>(
+    c: &LawConsts<S>,
+    p: &PairInput<D>,
+    k: PairCoeffs,
+    scale: f64,
+) -> PairOutput<D> {
     let mut spring = p.ft_old;
     if S::KEEPS_CONTACT_RADIUS {
-        spring = spring * S::spring_scale(&c.law, p.a_old, a);
+        spring = spring * scale;
     }
-    let along = spring.dot(p.n);
+    pair_force_rotated(c, p, k, rotate_spring(spring, p.n))
+}
+
+/// The stored spring rotated into the tangent plane of the unit normal `n`, keeping its
+/// magnitude. The projection shortens it by O(θ²) for a frame that turned by θ; the magnitude
+/// is restored only when that is measurable (a relative 1e-12), which spares a square root in
+/// quasi-static contacts.
+#[inline(always)]
+pub fn rotate_spring<V: VectorOps>(mut spring: V, n: V) -> V {
+    let along = spring.dot(n);
     if along != 0.0 {
         let old2 = spring.length_squared();
-        spring -= p.n * along;
+        spring -= n * along;
         let new2 = old2 - along * along;
         if new2 > 0.0 && along * along > 1e-12 * old2 {
             spring = spring * (old2 / spring.length_squared()).sqrt();
         }
     }
+    spring
+}
+
+/// [`pair_force_with`] from the stored spring already scaled and rotated ([`rotate_spring`]):
+/// the increment, the dashpots and the Coulomb cap.
+#[inline(always)]
+pub fn pair_force_rotated<S: ContactStyle, D: Dim>(
+    c: &LawConsts<S>,
+    p: &PairInput<D>,
+    k: PairCoeffs,
+    mut spring: D::Vector,
+) -> PairOutput<D> {
+    let PairCoeffs { kn, kt, cn, ct } = k;
+    let vn = p.vrel.dot(p.n);
+    let vt = p.vrel - p.n * vn;
+    let f_el = S::normal_force(kn, p.delta);
+    // Approaching (vn < 0) the dashpot adds to the repulsion.
+    let fn_ = f_el - cn * vn;
     spring += vt * (kt * c.dt);
     let damp = vt * ct;
     let mut ft = spring + damp;

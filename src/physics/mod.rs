@@ -9,7 +9,10 @@ pub mod contact;
 pub mod law;
 mod timestep;
 
-pub use contact::{LawConsts, PairInput, PairOutput, pair_force, pair_force_a};
+pub use contact::{
+    LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force, pair_force_a,
+    pair_force_rotated, pair_force_with, rotate_spring,
+};
 pub(crate) use law::with_style;
 pub use law::{
     ContactStyle, HertzMindlin, HertzMindlinCoeffs, LawError, Linear, rayleigh_time_step,

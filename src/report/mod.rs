@@ -407,28 +407,23 @@ fn measure_bands<D: Dim>(
     let fit = measure::STRAIN_FIT_DIAMETERS;
     let opts = measure::BandOptions::default();
     let reference = p.strain_reference();
-    let (mut strain, mut band, mut bands) = (None, None, Vec::new());
-    if wants.strain && reference.len() == n && n > 0 {
+    // The field since the strain reference (map, bands and their regions) and the onset
+    // window's field are independent: measured side by side on the run's threads.
+    let main_field = || {
+        if !(wants.strain && reference.len() == n && n > 0) {
+            return None;
+        }
         // One fit of the per-grain tensors serves the map and the band search.
         let eps = measure::strain_tensors::<D>(reference, &g.pos, &g.radius, fit * mean_d);
-        strain = Some(measure::strain_field_of::<D>(
+        let strain = measure::strain_field_of::<D>(
             &eps,
             &g.pos,
             &g.radius,
             (lo, hi),
             wants.strain_cells.max(8),
             fit * mean_d,
-        ));
-        bands = measure::find_bands::<D>(&g.pos, &eps, lo, hi, mean_d, &opts);
-        let report = BandReport::of(&bands);
-        m.band_detected = report.detected;
-        m.band_count = report.bands;
-        m.band_sets = report.sets;
-        if report.detected {
-            m.band_angle_deg = report.angle_deg;
-            m.band_thickness_grains = report.thickness_grains;
-            m.band_visible_grains = report.visible_thickness_grains;
-        }
+        );
+        let bands = measure::find_bands::<D>(&g.pos, &eps, lo, hi, mean_d, &opts);
         let stats = measure::bands::regions::region_stats::<D>(
             &g.pos,
             &g.radius,
@@ -437,22 +432,40 @@ fn measure_bands<D: Dim>(
             &bands,
             mean_d,
         );
+        Some((strain, bands, stats))
+    };
+    let onset_field = || {
+        p.onset_reference()
+            .filter(|r| wants.onset && r.len() == n && n > 0)
+            .map(|r| {
+                let eps = measure::strain_tensors::<D>(r, &g.pos, &g.radius, fit * mean_d);
+                measure::bands::bands_and_localisation::<D>(&g.pos, &eps, lo, hi, mean_d, &opts)
+            })
+    };
+    let (main, onset) = rayon::join(main_field, onset_field);
+    let (mut strain, mut band, mut bands) = (None, None, Vec::new());
+    if let Some((grid, found, stats)) = main {
+        let report = BandReport::of(&found);
+        m.band_detected = report.detected;
+        m.band_count = report.bands;
+        m.band_sets = report.sets;
+        if report.detected {
+            m.band_angle_deg = report.angle_deg;
+            m.band_thickness_grains = report.thickness_grains;
+            m.band_visible_grains = report.visible_thickness_grains;
+        }
         m.band_porosity = stats.band_porosity;
         m.wedge_porosity = stats.wedge_porosity;
         m.band_coordination = stats.band_coordination;
         m.wedge_coordination = stats.wedge_coordination;
+        strain = Some(grid);
         band = Some(report);
+        bands = found;
     }
-    let onset = p
-        .onset_reference()
-        .filter(|r| wants.onset && r.len() == n && n > 0)
-        .map(|r| {
-            let eps = measure::strain_tensors::<D>(r, &g.pos, &g.radius, fit * mean_d);
-            let (bands, index) =
-                measure::bands::bands_and_localisation::<D>(&g.pos, &eps, lo, hi, mean_d, &opts);
-            m.onset_contrast = index;
-            BandReport::of(&bands)
-        });
+    let onset = onset.map(|(found, index)| {
+        m.onset_contrast = index;
+        BandReport::of(&found)
+    });
     if let Some(o) = &onset {
         m.onset_band_detected = o.detected;
         m.onset_band_angle_deg = o.angle_deg;

@@ -15,6 +15,7 @@ pub use grains::Grains;
 pub use health::HealthError;
 pub use neighbours::PairList;
 pub use snapshot::{WorldState, flatten, unflatten};
+pub use step::wide_kernel_available;
 pub use team::Team;
 pub use walls::{Side, Wall, WallMode};
 
@@ -91,6 +92,9 @@ pub struct World<D: Dim> {
     pub skin: f64,
     /// Force computation on several threads (result identical to one thread).
     pub parallel: bool,
+    /// Run the contact kernel's copy compiled for AVX2 where the CPU has it (on by default;
+    /// the same bits as the baseline copy, which `false` forces: `psdem bench --scalar`).
+    pub wide_kernel: bool,
     /// Servo walls slow down as they near their target stress (compaction; see `servo`).
     pub servo_soft: bool,
     /// Local damping skips grains without a contact (ΣF_N = 0), so that a grain that has lost
@@ -146,6 +150,7 @@ impl<D: Dim> World<D> {
             steps: 0,
             skin: 0.0,
             parallel: false,
+            wide_kernel: true,
             times: StageTimes::default(),
             pairs: PairList::default(),
             wall_pairs: Vec::new(),

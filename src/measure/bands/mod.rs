@@ -481,11 +481,17 @@ impl<'a> Search<'a> {
             let sec = self.section(family, active);
             // Lines and planes: the orientation refined by the two-level split (see
             // `refine_strip`); the section of a cone or pyramid is no box, so it is not.
-            let theta = match family {
+            let (theta, refined) = match family {
                 Family::Plane(_) => profile::refine_strip(&sec, theta, self.h, self.opts),
-                Family::Cone | Family::Pyramid => theta,
+                Family::Cone | Family::Pyramid => (theta, None),
             };
-            let Some(line) = profile::line_at(&sec, theta, score, self.h, self.opts) else {
+            // The refinement's line at the chosen θ is the one `line_at` gives, but for the
+            // score it carries.
+            let line = match refined {
+                Some(line) => Some(Line { score, ..line }),
+                None => profile::line_at(&sec, theta, score, self.h, self.opts),
+            };
+            let Some(line) = line else {
                 continue;
             };
             let long = line.along[1] - line.along[0] >= self.min_length;

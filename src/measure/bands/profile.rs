@@ -14,6 +14,8 @@
 
 use std::f64::consts::PI;
 
+use rayon::prelude::*;
+
 use super::BandOptions;
 
 /// One line found in a section.
@@ -59,15 +61,17 @@ pub(super) struct Section<'a> {
     pub active: Vec<bool>,
     /// The active points in index order, packed for the profile loops (every profile of a
     /// section reads them; [`Section::pack`] refreshes them after `active` changes).
-    packed: Vec<Packed>,
+    packed: Packed,
 }
 
-/// An active point of a section: its coordinates, its γmax and its index.
-#[derive(Clone, Copy, Debug)]
+/// The active points of a section, structure of arrays: their coordinates, γmax and index
+/// (the profile loops stream `u`, `v` and one value array each).
+#[derive(Debug, Default)]
 struct Packed {
-    uv: [f64; 2],
-    value: f64,
-    k: usize,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    value: Vec<f64>,
+    k: Vec<usize>,
 }
 
 impl<'a> Section<'a> {
@@ -86,7 +90,7 @@ impl<'a> Section<'a> {
             eps,
             hdir,
             active,
-            packed: Vec::new(),
+            packed: Packed::default(),
         };
         sec.pack();
         sec
@@ -94,14 +98,22 @@ impl<'a> Section<'a> {
 
     /// Refresh the packed active points from `active`.
     fn pack(&mut self) {
-        self.packed = (0..self.uv.len())
-            .filter(|&k| self.active[k])
-            .map(|k| Packed {
-                uv: self.uv[k],
-                value: self.value[k],
-                k,
-            })
-            .collect();
+        let mut p = Packed::default();
+        for k in (0..self.uv.len()).filter(|&k| self.active[k]) {
+            p.u.push(self.uv[k][0]);
+            p.v.push(self.uv[k][1]);
+            p.value.push(self.value[k]);
+            p.k.push(k);
+        }
+        self.packed = p;
+    }
+
+    /// The packed active points' projections on `dir`, in their order.
+    fn projections(&self, dir: [f64; 2]) -> impl Iterator<Item = f64> + '_ {
+        let p = &self.packed;
+        p.u.iter()
+            .zip(&p.v)
+            .map(move |(&u, &v)| project([u, v], dir))
     }
 
     /// The shear strain of point `k` resolved on a band along `t` (normal `n`) of the
@@ -121,14 +133,21 @@ impl<'a> Section<'a> {
 /// A binned profile: per bin the weight, Σ w v and Σ w v².
 struct Profile {
     s_min: f64,
-    w: Vec<f64>,
-    wv: Vec<f64>,
-    wvv: Vec<f64>,
+    /// Per bin `[Σ w, Σ w v, Σ w v²]`.
+    bins: Vec<[f64; 3]>,
 }
 
 impl Profile {
+    fn len(&self) -> usize {
+        self.bins.len()
+    }
+
+    fn w(&self, b: usize) -> f64 {
+        self.bins[b][0]
+    }
+
     fn mean(&self, b: usize) -> f64 {
-        self.wv[b] / self.w[b]
+        self.bins[b][1] / self.bins[b][0]
     }
 }
 
@@ -138,18 +157,20 @@ fn project(p: [f64; 2], dir: [f64; 2]) -> f64 {
 
 /// The profile of γmax across orientation θ, bins of width `h`.
 fn profile(sec: &Section, theta: f64, h: f64) -> Profile {
-    profile_of(sec, theta, h, |p| p.value)
+    profile_of(sec, theta, h, &sec.packed.value)
 }
 
-/// The profile of `value(point)` of the active points across orientation θ, bins of width `h`.
-/// Each point's projection is computed once (kept for the binning pass), and its bin is the
-/// truncation of its non-negative offset, which is its floor.
-fn profile_of(sec: &Section, theta: f64, h: f64, value: impl Fn(&Packed) -> f64) -> Profile {
+/// The profile of `values` (one per packed active point) across orientation θ, bins of width
+/// `h`. Each point's projection is computed once; its offset in bins, `(s − lo)/h`, in a
+/// pass of its own (which the compiler runs two points at a time); its bin is the truncation
+/// of that non-negative offset, which is its floor.
+fn profile_of(sec: &Section, theta: f64, h: f64, values: &[f64]) -> Profile {
     let n = [-theta.sin(), theta.cos()];
+    // Collected in one go (no growth check per point), then scanned for their range with the
+    // bounds in registers.
+    let mut f: Vec<f64> = sec.projections(n).collect();
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut proj = Vec::with_capacity(sec.packed.len());
-    for p in &sec.packed {
-        let s = project(p.uv, n);
+    for &s in &f {
         // As `f64::min`/`max` (a NaN leaves them as they are), without their NaN fix-ups.
         if s < lo {
             lo = s;
@@ -157,56 +178,60 @@ fn profile_of(sec: &Section, theta: f64, h: f64, value: impl Fn(&Packed) -> f64)
         if s > hi {
             hi = s;
         }
-        proj.push(s);
     }
     let bins = if hi >= lo {
         ((hi - lo) / h).ceil() as usize + 2
     } else {
         0
     };
-    let mut pr = Profile {
-        s_min: lo,
-        w: vec![0.0; bins],
-        wv: vec![0.0; bins],
-        wvv: vec![0.0; bins],
-    };
-    for (p, &s) in sec.packed.iter().zip(&proj) {
-        let v = value(p);
-        let f = (s - lo) / h;
+    for x in f.iter_mut() {
+        *x = (*x - lo) / h;
+    }
+    let mut acc = vec![[0.0f64; 3]; bins];
+    let last = bins.saturating_sub(2);
+    for (&f, &v) in f.iter().zip(values) {
         // f ≥ 0 (lo is the least projection): truncation is the floor.
-        let b = (f as usize).min(bins.saturating_sub(2));
+        let b = (f as usize).min(last);
         let t = f - b as f64;
-        for (k, w) in [(b, 1.0 - t), (b + 1, t)] {
-            pr.w[k] += w;
-            pr.wv[k] += w * v;
-            pr.wvv[k] += w * v * v;
+        let pair = &mut acc[b..b + 2];
+        for (bin, w) in pair.iter_mut().zip([1.0 - t, t]) {
+            bin[0] += w;
+            bin[1] += w * v;
+            bin[2] += w * v * v;
         }
     }
-    pr
+    Profile {
+        s_min: lo,
+        bins: acc,
+    }
 }
 
 /// The bins holding enough points to be read: at least `min_fraction` of the weight of the
 /// 90th-percentile bin (lines that cross the whole section).
 fn valid_bins(pr: &Profile, min_fraction: f64) -> Vec<bool> {
-    let mut w: Vec<f64> = pr.w.iter().copied().filter(|&w| w > 0.0).collect();
+    let mut w: Vec<f64> = pr.bins.iter().map(|b| b[0]).filter(|&w| w > 0.0).collect();
     if w.is_empty() {
-        return vec![false; pr.w.len()];
+        return vec![false; pr.len()];
     }
     w.sort_by(f64::total_cmp);
     let full = w[((w.len() - 1) as f64 * 0.9).round() as usize];
-    pr.w.iter()
-        .map(|&x| x > 0.0 && x >= min_fraction * full)
+    pr.bins
+        .iter()
+        .map(|b| b[0] > 0.0 && b[0] >= min_fraction * full)
         .collect()
 }
 
 /// The orientation score: between-line sum of squares less what noise would give.
-fn score(pr: &Profile, valid: &[bool]) -> f64 {
+fn score(pr: &Profile, valid: impl Fn(usize) -> bool) -> f64 {
     let (mut w, mut s, mut between, mut within, mut nb) = (0.0, 0.0, 0.0, 0.0, 0usize);
-    for b in (0..pr.w.len()).filter(|&b| valid[b]) {
-        w += pr.w[b];
-        s += pr.wv[b];
-        between += pr.wv[b] * pr.wv[b] / pr.w[b];
-        within += pr.wvv[b] - pr.wv[b] * pr.wv[b] / pr.w[b];
+    for (b, &[bw, bwv, bwvv]) in pr.bins.iter().enumerate() {
+        if !valid(b) {
+            continue;
+        }
+        w += bw;
+        s += bwv;
+        between += bwv * bwv / bw;
+        within += bwvv - bwv * bwv / bw;
         nb += 1;
     }
     if nb < 3 || w <= nb as f64 {
@@ -220,12 +245,12 @@ fn score(pr: &Profile, valid: &[bool]) -> f64 {
 pub(super) fn orientation_score(sec: &Section, theta: f64, h: f64, opts: &BandOptions) -> f64 {
     let _ = opts;
     let pr = profile(sec, theta, h);
-    let valid: Vec<bool> = pr.w.iter().map(|&w| w > 0.0).collect();
-    score(&pr, &valid)
+    score(&pr, |b| pr.w(b) > 0.0)
 }
 
 /// The local maxima of the score over θ sampled every `step` (rad) in [0, π), best first,
-/// each refined to 0.1° by a finer scan about it.
+/// each refined to 0.1° by a finer scan about it. The orientations are scored in parallel on
+/// the run's threads and chosen in order, so the result does not depend on their number.
 pub(super) fn orientations(
     sec: &Section,
     h: f64,
@@ -234,14 +259,21 @@ pub(super) fn orientations(
 ) -> Vec<(f64, f64)> {
     let n = (PI / step).round().max(4.0) as usize;
     let scores: Vec<f64> = (0..n)
+        .into_par_iter()
         .map(|k| orientation_score(sec, k as f64 * PI / n as f64, h, opts))
         .collect();
-    let mut maxima: Vec<(f64, f64)> = (0..n)
+    let peaks: Vec<usize> = (0..n)
         .filter(|&k| {
             let (a, b) = (scores[(k + n - 1) % n], scores[(k + 1) % n]);
             scores[k].is_finite() && scores[k] >= a && scores[k] > b
         })
-        .map(|k| refine(sec, k as f64 * PI / n as f64, PI / n as f64, h, opts))
+        .collect();
+    let mut maxima: Vec<(f64, f64)> = peaks
+        .into_par_iter()
+        .map(|k| {
+            let theta = k as f64 * PI / n as f64;
+            refine_scored(sec, (theta, scores[k]), PI / n as f64, h, opts)
+        })
         .collect();
     maxima.sort_by(|a, b| b.1.total_cmp(&a.1));
     maxima
@@ -255,12 +287,37 @@ pub(super) fn refine(
     h: f64,
     opts: &BandOptions,
 ) -> (f64, f64) {
+    refine_scored(
+        sec,
+        (theta, orientation_score(sec, theta, h, opts)),
+        span,
+        h,
+        opts,
+    )
+}
+
+/// [`refine`] from θ (in [0, π)) whose score is known: the scan's middle sample, θ itself,
+/// is not scored again (it could not replace itself).
+fn refine_scored(
+    sec: &Section,
+    start: (f64, f64),
+    span: f64,
+    h: f64,
+    opts: &BandOptions,
+) -> (f64, f64) {
     let fine = 0.1f64.to_radians();
     let k = (span / fine).ceil() as i64;
-    let mut best = (theta, orientation_score(sec, theta, h, opts));
-    for i in -k..=k {
-        let t = (theta + i as f64 * fine).rem_euclid(PI);
-        let s = orientation_score(sec, t, h, opts);
+    let theta = start.0;
+    let scored: Vec<(f64, f64)> = (-k..=k)
+        .into_par_iter()
+        .filter(|&i| i != 0)
+        .map(|i| {
+            let t = (theta + i as f64 * fine).rem_euclid(PI);
+            (t, orientation_score(sec, t, h, opts))
+        })
+        .collect();
+    let mut best = start;
+    for (t, s) in scored {
         if s > best.1 {
             best = (t, s);
         }
@@ -272,33 +329,44 @@ pub(super) fn refine(
 /// within the band's half-maximum strip and those outside it are each replaced by their mean, and
 /// the θ leaving the least squared residual wins. A free profile adapts to the short lines at
 /// the corners of a small box (which biases the profile's variance towards the diagonal); a
-/// strip with one level inside and one outside does not.
-pub(super) fn refine_strip(sec: &Section, theta: f64, h: f64, opts: &BandOptions) -> f64 {
+/// strip with one level inside and one outside does not. Returns the θ chosen and its line
+/// ([`line_at`] with a score of 0), or θ itself and `None` when no orientation had one. The
+/// orientations are tried in parallel and chosen in order.
+pub(super) fn refine_strip(
+    sec: &Section,
+    theta: f64,
+    h: f64,
+    opts: &BandOptions,
+) -> (f64, Option<Line>) {
     let fine = 0.1f64.to_radians();
-    let mut best = (theta, f64::INFINITY);
-    for i in -30..=30 {
-        let t = (theta + i as f64 * fine).rem_euclid(PI);
-        let Some(line) = line_at(sec, t, 0.0, h, opts) else {
-            continue;
-        };
-        let (_, n) = line.axes();
-        let mut acc = [(0.0, 0.0, 0.0); 2];
-        for p in &sec.packed {
-            let inside = (project(p.uv, n) - line.offset).abs() <= 0.5 * line.fwhm;
-            let a = &mut acc[usize::from(inside)];
-            let v = p.value;
-            *a = (a.0 + 1.0, a.1 + v, a.2 + v * v);
-        }
-        let residual: f64 = acc
-            .iter()
-            .filter(|a| a.0 > 0.0)
-            .map(|a| a.2 - a.1 * a.1 / a.0)
-            .sum();
+    let tried: Vec<Option<(f64, f64, Line)>> = (-30..=30)
+        .into_par_iter()
+        .map(|i| {
+            let t = (theta + i as f64 * fine).rem_euclid(PI);
+            let line = line_at(sec, t, 0.0, h, opts)?;
+            let (_, n) = line.axes();
+            let mut acc = [(0.0, 0.0, 0.0); 2];
+            for (s, &v) in sec.projections(n).zip(&sec.packed.value) {
+                let inside = (s - line.offset).abs() <= 0.5 * line.fwhm;
+                let a = &mut acc[usize::from(inside)];
+                *a = (a.0 + 1.0, a.1 + v, a.2 + v * v);
+            }
+            let residual: f64 = acc
+                .iter()
+                .filter(|a| a.0 > 0.0)
+                .map(|a| a.2 - a.1 * a.1 / a.0)
+                .sum();
+            Some((t, residual, line))
+        })
+        .collect();
+    // The first least residual, in the order of the scan; θ itself if none is finite.
+    let mut best = (theta, f64::INFINITY, None);
+    for (t, residual, line) in tried.into_iter().flatten() {
         if residual < best.1 {
-            best = (t, residual);
+            best = (t, residual, Some(line));
         }
     }
-    best.0
+    (best.0, best.2)
 }
 
 /// Quantile `q` of the values.
@@ -331,7 +399,7 @@ fn crossing(p: &[Option<f64>], peak: usize, dir: isize, level: f64) -> Option<f6
 pub(super) fn contrast(sec: &Section, theta: f64, h: f64, opts: &BandOptions) -> f64 {
     let pr = profile(sec, theta, h);
     let valid = valid_bins(&pr, opts.min_line_fraction);
-    let p: Vec<f64> = (0..pr.w.len())
+    let p: Vec<f64> = (0..pr.len())
         .filter(|&b| valid[b])
         .map(|b| pr.mean(b))
         .collect();
@@ -354,7 +422,7 @@ pub(super) fn line_at(
 ) -> Option<Line> {
     let pr = profile(sec, theta, h);
     let valid = valid_bins(&pr, opts.min_line_fraction);
-    let p: Vec<Option<f64>> = (0..pr.w.len())
+    let p: Vec<Option<f64>> = (0..pr.len())
         .map(|b| valid[b].then(|| pr.mean(b)))
         .collect();
     let background = quantile(p.iter().flatten().copied().collect(), 0.25);
@@ -399,7 +467,13 @@ pub(super) fn line_at(
             ..Line::default()
         }
         .axes();
-        let tau = profile_of(sec, theta, h, |p| sec.resolved(p.k, t, nrm));
+        let resolved: Vec<f64> = sec
+            .packed
+            .k
+            .iter()
+            .map(|&k| sec.resolved(k, t, nrm))
+            .collect();
+        let tau = profile_of(sec, theta, h, &resolved);
         let widths = resolved_widths(&tau, &valid, (l, r)).unwrap_or((l, r, vl, vr));
         let (l, r, vl, vr) = widths;
         let offset = pr.s_min + 0.5 * (l + r) * h;
@@ -427,8 +501,8 @@ fn resolved_widths(
     valid: &[bool],
     (l, r): (f64, f64),
 ) -> Option<(f64, f64, f64, f64)> {
-    let raw: Vec<Option<f64>> = (0..tau.w.len())
-        .map(|b| (valid.get(b) == Some(&true) && tau.w[b] > 0.0).then(|| tau.mean(b)))
+    let raw: Vec<Option<f64>> = (0..tau.len())
+        .map(|b| (valid.get(b) == Some(&true) && tau.w(b) > 0.0).then(|| tau.mean(b)))
         .collect();
     let median = quantile(raw.iter().flatten().copied().collect(), 0.5);
     let (lo, hi) = (
@@ -460,11 +534,10 @@ fn resolved_widths(
 fn along_extent(sec: &Section, line: &Line, half: f64, h: f64) -> Option<[f64; 2]> {
     let (t, n) = line.axes();
     let bin = 2.0 * h;
-    let strip: Vec<(f64, f64)> = sec
-        .packed
-        .iter()
-        .filter(|p| (project(p.uv, n) - line.offset).abs() <= 0.5 * line.fwhm)
-        .map(|p| (project(p.uv, t), p.value))
+    let pk = &sec.packed;
+    let strip: Vec<(f64, f64)> = (0..pk.u.len())
+        .filter(|&i| (project([pk.u[i], pk.v[i]], n) - line.offset).abs() <= 0.5 * line.fwhm)
+        .map(|i| (project([pk.u[i], pk.v[i]], t), pk.value[i]))
         .collect();
     let lo = strip.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
     let hi = strip.iter().map(|x| x.0).fold(f64::NEG_INFINITY, f64::max);

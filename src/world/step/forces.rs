@@ -8,7 +8,11 @@
 use std::sync::Mutex;
 
 use super::super::{Grains, PairList, Team, Wall, World};
-use super::kernel::{BlockTask, KernelView, Shared, WallSum, block_pairs, block_walls};
+#[cfg(target_arch = "x86_64")]
+use super::kernel::block_pairs_avx2;
+use super::kernel::{
+    BlockTask, KernelView, Shared, WallSum, block_pairs, block_walls, wide_kernel_available,
+};
 use super::shares::{on_each_thread, shares, split_mut, take_share};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{ContactStyle, LawConsts, with_style};
@@ -36,6 +40,7 @@ impl<D: Dim> World<D> {
             &self.wall_pairs,
             (&mut self.wall_ft, &mut self.wall_a_prev, &mut self.wall_fn),
             self.gravity,
+            self.wide_kernel && wide_kernel_available(),
         );
         let sums = run_blocks(team.as_deref(), n, bsz, tasks, |task| {
             block_forces(&c, &shared, task, init)
@@ -55,6 +60,7 @@ fn blocks<'a, D: Dim>(
     wall_pairs: &'a [(u32, u32)],
     wall_hist: (&'a mut [D::Vector], &'a mut [f64], &'a mut [f64]),
     grav: D::Vector,
+    wide: bool,
 ) -> (Shared<'a, D>, Vec<BlockTask<'a, D>>) {
     let bsz = pairs.block.max(1);
     let n = g.len();
@@ -146,6 +152,7 @@ fn blocks<'a, D: Dim>(
         walls,
         wall_pairs,
         grav,
+        wide,
     };
     (shared, tasks)
 }
@@ -168,7 +175,13 @@ fn block_forces<S: ContactStyle, D: Dim>(
         task.t.fill(D::Angular::ZERO);
         task.s.fill(0.0);
     }
-    block_pairs(c, sh, &mut task);
+    #[cfg(target_arch = "x86_64")]
+    if sh.wide {
+        // SAFETY: `wide` is set only where the CPU has AVX2 (`World::wide_kernel`).
+        unsafe { block_pairs_avx2(c, sh, &mut task) };
+        return block_walls(c, sh, &mut task);
+    }
+    block_pairs::<S, D, false>(c, sh, &mut task);
     block_walls(c, sh, &mut task)
 }
 

@@ -7,18 +7,30 @@
 //! 1. [`window_near`]: which pairs may touch (d² < (Rᵢ+Rⱼ)², a margin above rounding): their
 //!    indices and springs are kept in a short list; every pair's spring and normal force are
 //!    cleared, as is right for those apart;
-//! 2. [`window_geometry`]: the geometry of the listed pairs (straight-line work, whose square
-//!    roots and divisions overlap; pairs apart, 40 % of a Verlet list, cost none);
+//! 2. [`window_geometry`]: for the listed pairs, the geometry, the law's stiffnesses and
+//!    dashpots, and the stored spring scaled and rotated into the new tangent plane:
+//!    straight-line work on [`Lanes`], a structure of arrays, with every branch a select, so
+//!    the compiler runs several pairs per instruction (nearly all of a contact's square roots
+//!    and divisions are here; pairs apart, 40 % of a Verlet list, cost none);
 //! 3. [`window_forces`]: the forces of those that touch (δ > 0, the exact test), in pair
 //!    order, so the same additions in the same order as one pair at a time.
 //!
+//! Each lane runs the operations [`pair_force_a`] runs for one pair, in the same order, so the
+//! results are the same bits. On a CPU with AVX2 the kernel runs as a copy compiled for it
+//! ([`block_pairs_avx2`], chosen at run time), four pairs per instruction: IEEE arithmetic
+//! lane by lane, no fused multiply–add, so again the same bits.
+//!
 //! A law that [keeps the contact radius](ContactStyle::KEEPS_CONTACT_RADIUS) (Hertz–Mindlin, for
-//! its tangential rescale) reads each touching pair's radius of the last step in pass 3, before
-//! overwriting it with the one pass 2 computed; for any other law that array is never touched.
+//! its tangential rescale) reads each listed pair's radius of the last step in pass 2 and
+//! overwrites it in pass 3 for the pairs that touch; for any other law that array is never
+//! touched.
 
 use super::super::Wall;
 use crate::math::{Dim, VectorOps};
-use crate::physics::{ContactStyle, LawConsts, PairInput, PairOutput, pair_force_a};
+use crate::physics::{
+    ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_a,
+    pair_force_rotated, rotate_spring,
+};
 
 /// Pairs per window of the grain–grain kernel.
 const WINDOW: usize = 16;
@@ -46,6 +58,8 @@ pub(super) struct Shared<'a, D: Dim> {
     pub(super) wall_pairs: &'a [(u32, u32)],
     /// Gravitational acceleration (each grain's force starts from its weight).
     pub(super) grav: D::Vector,
+    /// Run the AVX2 copy of the pair kernel ([`block_pairs_avx2`]; only where the CPU has it).
+    pub(super) wide: bool,
 }
 
 /// One block's share of the force loop: its pairs' and wall pairs' state and its grains' sums.
@@ -79,9 +93,82 @@ pub(super) struct WallSum {
     pub(super) contacts: usize,
 }
 
-/// The block's grain–grain contacts, window by window (see the module documentation).
+/// A window's listed pairs, one lane each: what pass 1 found (j − i and the radii), what pass
+/// 2 gathers (masses, the contact radius of the last step) and what it computes.
+#[derive(Clone, Copy)]
+struct Lanes {
+    /// x_j − x_i, by axis.
+    dx: [[f64; WINDOW]; 3],
+    ri: [f64; WINDOW],
+    rj: [f64; WINDOW],
+    mi: [f64; WINDOW],
+    mj: [f64; WINDOW],
+    a_old: [f64; WINDOW],
+    /// The stored tangential spring, by axis; pass 2 scales and rotates it.
+    ft: [[f64; WINDOW]; 3],
+    /// The unit normal, by axis.
+    n: [[f64; WINDOW]; 3],
+    delta: [f64; WINDOW],
+    a: [f64; WINDOW],
+    kn: [f64; WINDOW],
+    kt: [f64; WINDOW],
+    cn: [f64; WINDOW],
+    ct: [f64; WINDOW],
+    scale: [f64; WINDOW],
+}
+
+impl Lanes {
+    const EMPTY: Self = Self {
+        dx: [[0.0; WINDOW]; 3],
+        ri: [0.0; WINDOW],
+        rj: [0.0; WINDOW],
+        mi: [0.0; WINDOW],
+        mj: [0.0; WINDOW],
+        a_old: [0.0; WINDOW],
+        ft: [[0.0; WINDOW]; 3],
+        n: [[0.0; WINDOW]; 3],
+        delta: [0.0; WINDOW],
+        a: [0.0; WINDOW],
+        kn: [0.0; WINDOW],
+        kt: [0.0; WINDOW],
+        cn: [0.0; WINDOW],
+        ct: [0.0; WINDOW],
+        scale: [0.0; WINDOW],
+    };
+}
+
+/// Whether this CPU can run [`block_pairs_avx2`].
+pub fn wide_kernel_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The block's grain–grain contacts: [`block_pairs`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2 ([`wide_kernel_available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn block_pairs_avx2<S: ContactStyle, D: Dim>(
+    c: &LawConsts<S>,
+    sh: &Shared<'_, D>,
+    task: &mut BlockTask<'_, D>,
+) {
+    block_pairs::<S, D, true>(c, sh, task)
+}
+
+/// The block's grain–grain contacts, window by window (see the module documentation). `WIDE`
+/// (the AVX2 copy) also rotates the springs in the lanes of pass 2, four at a time; the
+/// baseline copy, whose lanes the compiler does not vectorise, rotates each touching pair's
+/// spring in pass 3 with [`rotate_spring`]'s branches (the same operations: the same bits).
 #[inline(always)]
-pub(super) fn block_pairs<S: ContactStyle, D: Dim>(
+pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
     c: &LawConsts<S>,
     sh: &Shared<'_, D>,
     task: &mut BlockTask<'_, D>,
@@ -91,21 +178,20 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim>(
     let mut k0 = 0;
     // Filled anew by every window (only the first `nt` entries are read); set up once here,
     // so that no window pays for clearing them.
-    let mut geo = [(D::Vector::ZERO, 0.0f64, 0.0f64); WINDOW];
+    let mut lanes = Lanes::EMPTY;
     let mut near = [0usize; WINDOW];
-    let mut old_ft = [D::Vector::ZERO; WINDOW];
     while k0 < np {
         let m = WINDOW.min(np - k0);
-        let nt = window_near(sh, p0, k0, m, &mut near, &mut old_ft, task);
-        window_geometry::<S, D>(sh, p0, &near, nt, &mut geo);
-        window_forces(c, sh, p0, &near, &geo, &old_ft, nt, task);
+        let nt = window_near(sh, p0, k0, m, &mut near, &mut lanes, task);
+        window_geometry::<S, D, WIDE>(c, sh, p0, &near, nt, &mut lanes, task);
+        window_forces::<S, D, WIDE>(c, sh, p0, &near, &lanes, nt, task);
         k0 += m;
     }
 }
 
 /// Window pass 1: which of the block's pairs `k0..k0 + m` may touch; returns how many, whose
-/// indices and old springs are the first entries of `near` and `old_ft`. Clears every pair's
-/// spring and normal force.
+/// indices are the first entries of `near` and whose centre offsets, radii and old springs
+/// the first lanes of `lanes`. Clears every pair's spring and normal force.
 #[inline(always)]
 fn window_near<D: Dim>(
     sh: &Shared<'_, D>,
@@ -113,7 +199,7 @@ fn window_near<D: Dim>(
     k0: usize,
     m: usize,
     near: &mut [usize; WINDOW],
-    old_ft: &mut [D::Vector; WINDOW],
+    lanes: &mut Lanes,
     task: &mut BlockTask<'_, D>,
 ) -> usize {
     let (pi, pj, view) = (sh.pi, sh.pj, &sh.view);
@@ -124,14 +210,25 @@ fn window_near<D: Dim>(
         let p = p0 + k;
         // SAFETY: pair indices are valid slots (check_pair_indices after every build);
         // p < pi.len() as k < np.
-        let close = unsafe {
+        let (dx, ri, rj) = unsafe {
             let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
             let dx: D::Vector = *view.pos.get_unchecked(j) - *view.pos.get_unchecked(i);
-            let rs = *view.radius.get_unchecked(i) + *view.radius.get_unchecked(j);
-            dx.length_squared() < rs * rs * (1.0 + 1e-9)
+            (
+                dx,
+                *view.radius.get_unchecked(i),
+                *view.radius.get_unchecked(j),
+            )
         };
+        let rs = ri + rj;
+        let close = dx.length_squared() < rs * rs * (1.0 + 1e-9);
+        // Written to lane nt, which the next pair overwrites unless this one is close.
         near[nt] = k;
-        old_ft[nt] = ft_b[k];
+        for a in 0..D::DIM {
+            lanes.dx[a][nt] = D::get(dx, a);
+            lanes.ft[a][nt] = D::get(ft_b[k], a);
+        }
+        lanes.ri[nt] = ri;
+        lanes.rj[nt] = rj;
         nt += close as usize;
         ft_b[k] = D::Vector::ZERO;
         fn_b[k] = f64::NAN;
@@ -139,40 +236,132 @@ fn window_near<D: Dim>(
     nt
 }
 
-/// Window pass 2: the geometry of the first `nt` pairs of `near`.
+/// Window pass 2: the geometry of the first `nt` lanes (unit normal, overlap, negative when
+/// apart, and the contact radius [`ContactStyle::contact_radius`], NaN when apart and 0 for a
+/// law without one), and the law's [`pair_coeffs`] and [`ContactStyle::spring_scale`] at it.
+/// Straight-line code over the lanes, with no branch: the compiler vectorises it.
 #[inline(always)]
-fn window_geometry<S: ContactStyle, D: Dim>(
+// Lane and axis loops index several arrays by the same index: the form the compiler vectorises.
+#[allow(clippy::needless_range_loop)]
+fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
+    c: &LawConsts<S>,
     sh: &Shared<'_, D>,
     p0: usize,
     near: &[usize; WINDOW],
     nt: usize,
-    geo: &mut [(D::Vector, f64, f64); WINDOW],
+    lanes: &mut Lanes,
+    task: &BlockTask<'_, D>,
 ) {
     let (pi, pj) = (sh.pi, sh.pj);
-    for (g, &k) in geo.iter_mut().zip(near).take(nt) {
-        let p = p0 + k;
-        // SAFETY: as in `window_near`.
-        *g = unsafe {
-            let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
-            pair_geometry::<S, D>(&sh.view, i, j)
+    if c.needs_mass || S::KEEPS_CONTACT_RADIUS {
+        for (l, &k) in near.iter().enumerate().take(nt) {
+            let p = p0 + k;
+            if c.needs_mass {
+                // SAFETY: as in `window_near`.
+                unsafe {
+                    let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
+                    lanes.mi[l] = *sh.view.mass.get_unchecked(i);
+                    lanes.mj[l] = *sh.view.mass.get_unchecked(j);
+                }
+            }
+            if S::KEEPS_CONTACT_RADIUS {
+                lanes.a_old[l] = task.pa[k];
+            }
+        }
+    }
+    // Wide: whole groups of four lanes (the lanes past `nt` hold earlier or zero values,
+    // computed and never read), so the loop has no remainder.
+    let nv = if WIDE {
+        ((nt + 3) & !3).min(WINDOW)
+    } else {
+        nt
+    };
+    for l in 0..nv {
+        let mut d2 = lanes.dx[0][l] * lanes.dx[0][l];
+        for a in 1..D::DIM {
+            d2 += lanes.dx[a][l] * lanes.dx[a][l];
+        }
+        let d = d2.sqrt();
+        let (ri, rj) = (lanes.ri[l], lanes.rj[l]);
+        let rs = ri + rj;
+        // Coincident centres have no normal: treated as apart (NaN fails `delta > 0`).
+        let delta = if d > 0.0 { rs - d } else { f64::NAN };
+        let a = S::contact_radius(ri * rj / rs, delta);
+        let inv = 1.0 / d;
+        for ax in 0..D::DIM {
+            lanes.n[ax][l] = lanes.dx[ax][l] * inv;
+        }
+        let mstar = if c.needs_mass {
+            lanes.mi[l] * lanes.mj[l] / (lanes.mi[l] + lanes.mj[l])
+        } else {
+            0.0
         };
+        let k = pair_coeffs(c, a, mstar, false);
+        lanes.delta[l] = delta;
+        lanes.a[l] = a;
+        lanes.kn[l] = k.kn;
+        lanes.kt[l] = k.kt;
+        lanes.cn[l] = k.cn;
+        lanes.ct[l] = k.ct;
+        lanes.scale[l] = if S::KEEPS_CONTACT_RADIUS {
+            S::spring_scale(&c.law, lanes.a_old[l], a)
+        } else {
+            1.0
+        };
+        if !WIDE {
+            continue;
+        }
+        // The stored spring scaled and rotated into the tangent plane, as `rotate_spring`
+        // does (the same products and sums, in glam's order), its branches as selects.
+        let mut sp = [0.0; 3];
+        for ax in 0..D::DIM {
+            sp[ax] = if S::KEEPS_CONTACT_RADIUS {
+                lanes.ft[ax][l] * lanes.scale[l]
+            } else {
+                lanes.ft[ax][l]
+            };
+        }
+        let n = |ax: usize| lanes.n[ax][l];
+        let mut along = sp[0] * n(0);
+        let mut old2 = sp[0] * sp[0];
+        for ax in 1..D::DIM {
+            along += sp[ax] * n(ax);
+            old2 += sp[ax] * sp[ax];
+        }
+        let mut r = [0.0; 3];
+        for ax in 0..D::DIM {
+            r[ax] = sp[ax] - n(ax) * along;
+        }
+        let new2 = old2 - along * along;
+        let mut len2 = r[0] * r[0];
+        for ax in 1..D::DIM {
+            len2 += r[ax] * r[ax];
+        }
+        let restore = (old2 / len2).sqrt();
+        let turned = along != 0.0;
+        let rescaled = new2 > 0.0 && along * along > 1e-12 * old2;
+        for ax in 0..D::DIM {
+            let rotated = if rescaled { r[ax] * restore } else { r[ax] };
+            lanes.ft[ax][l] = if turned { rotated } else { sp[ax] };
+        }
     }
 }
 
 /// Window pass 3: the forces of the first `nt` pairs of `near` that touch, added to the
 /// block's grains (or kept for the gather of stage 5 when the second grain lies in a later
-/// block), and their new springs and normal forces.
+/// block), and their new springs, contact radii and normal forces.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 // `!(delta > 0.0)` is meant: it is true for NaN, which `delta <= 0.0` is not.
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
-fn window_forces<S: ContactStyle, D: Dim>(
+// The lane index reads `near` and several lanes' arrays at once.
+#[allow(clippy::needless_range_loop)]
+fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
     c: &LawConsts<S>,
     sh: &Shared<'_, D>,
     p0: usize,
     near: &[usize; WINDOW],
-    geo: &[(D::Vector, f64, f64); WINDOW],
-    old_ft: &[D::Vector; WINDOW],
+    lanes: &Lanes,
     nt: usize,
     task: &mut BlockTask<'_, D>,
 ) {
@@ -183,21 +372,35 @@ fn window_forces<S: ContactStyle, D: Dim>(
     let pa_b = &mut *task.pa;
     let (f_b, t_b, s_b) = (&mut *task.f, &mut *task.t, &mut *task.s);
     for t in 0..nt {
-        let (k, (n, delta, a)) = (near[t], geo[t]);
+        let (k, delta) = (near[t], lanes.delta[t]);
         let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
         // `delta > 0` is false for NaN (coincident centres): not a contact.
         if !(delta > 0.0) {
             continue;
         }
-        // The contact radius of the pair's last step in contact, replaced by this step's.
-        let a_old = if S::KEEPS_CONTACT_RADIUS {
-            std::mem::replace(&mut pa_b[k], a)
-        } else {
-            0.0
+        // This step's contact radius replaces the last step's (read in pass 2).
+        if S::KEEPS_CONTACT_RADIUS {
+            pa_b[k] = lanes.a[t];
+        }
+        let (mut n, mut spring) = (D::Vector::ZERO, D::Vector::ZERO);
+        for a in 0..D::DIM {
+            D::set(&mut n, a, lanes.n[a][t]);
+            D::set(&mut spring, a, lanes.ft[a][t]);
+        }
+        if !WIDE {
+            if S::KEEPS_CONTACT_RADIUS {
+                spring = spring * lanes.scale[t];
+            }
+            spring = rotate_spring(spring, n);
+        }
+        let coeffs = PairCoeffs {
+            kn: lanes.kn[t],
+            kt: lanes.kt[t],
+            cn: lanes.cn[t],
+            ct: lanes.ct[t],
         };
-        let hist = (old_ft[t], a_old);
         // SAFETY: as in `window_near`.
-        let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, a, hist) };
+        let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, coeffs, spring) };
         let fpos = out.fn_.max(0.0);
         // SAFETY: i lies in this block (block_start), so i − base < f_b.len(); j − base is
         // used only when j < end. radius has every grain.
@@ -221,43 +424,13 @@ fn window_forces<S: ContactStyle, D: Dim>(
     }
 }
 
-/// The geometry of pair `(i, j)`: unit normal, overlap (negative when apart) and the contact
-/// radius [`ContactStyle::contact_radius`] (NaN when apart; 0 for a law without one).
-/// Straight-line code, so that the square roots of several pairs overlap in the pipeline.
+/// The force of a touching pair `(i, j)` from its geometry, its law's coefficients and its
+/// spring scaled and rotated (see [`window_geometry`]).
 ///
 /// # Safety
 /// `i` and `j` must be below the length of every array of `v`. The neighbour list only holds
 /// such pairs: it is built from `0..len` and remapped on removals, and `check_pair_indices`
 /// asserts it after every build.
-#[inline(always)]
-unsafe fn pair_geometry<S: ContactStyle, D: Dim>(
-    v: &KernelView<'_, D>,
-    i: usize,
-    j: usize,
-) -> (D::Vector, f64, f64) {
-    debug_assert!(i < v.pos.len() && j < v.pos.len());
-    // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
-    let (xi, xj, ri, rj) = unsafe {
-        (
-            *v.pos.get_unchecked(i),
-            *v.pos.get_unchecked(j),
-            *v.radius.get_unchecked(i),
-            *v.radius.get_unchecked(j),
-        )
-    };
-    let dx = xj - xi;
-    let d = dx.length_squared().sqrt();
-    let rs = ri + rj;
-    // Coincident centres have no normal: treated as apart (NaN fails `delta > 0`).
-    let delta = if d > 0.0 { rs - d } else { f64::NAN };
-    let a = S::contact_radius(ri * rj / rs, delta);
-    (dx * (1.0 / d), delta, a)
-}
-
-/// The force of a touching pair `(i, j)` from its geometry (see [`pair_geometry`]).
-///
-/// # Safety
-/// As [`pair_geometry`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn pair_contact<S: ContactStyle, D: Dim>(
@@ -267,8 +440,8 @@ unsafe fn pair_contact<S: ContactStyle, D: Dim>(
     j: usize,
     n: D::Vector,
     delta: f64,
-    a: f64,
-    (ft_old, a_old): (D::Vector, f64),
+    coeffs: PairCoeffs,
+    spring: D::Vector,
 ) -> PairOutput<D> {
     debug_assert!(i < v.pos.len() && j < v.pos.len());
     // SAFETY: the caller guarantees i, j are valid for all the arrays read here.
@@ -283,26 +456,19 @@ unsafe fn pair_contact<S: ContactStyle, D: Dim>(
         )
     };
     let vrel = (vj + D::ang_cross(wj, n * (-rj))) - (vi + D::ang_cross(wi, n * ri));
-    let mstar = if c.needs_mass {
-        // SAFETY: as above.
-        let (mi, mj) = unsafe { (*v.mass.get_unchecked(i), *v.mass.get_unchecked(j)) };
-        mi * mj / (mi + mj)
-    } else {
-        0.0
-    };
     let input = PairInput::<D> {
         n,
         delta,
         vrel,
-        // Unused: the contact radius `a` comes from `pair_geometry`.
+        // Unused: the coefficients and the rotated spring come from `window_geometry`.
         rstar: 0.0,
-        mstar,
-        ft_old,
-        a_old,
+        mstar: 0.0,
+        ft_old: spring,
+        a_old: 0.0,
         mu: c.mu,
         wall: false,
     };
-    pair_force_a(c, &input, a)
+    pair_force_rotated(c, &input, coeffs, spring)
 }
 
 /// The block's grain–wall contacts; returns each wall's force, stiffness and contact count

@@ -33,6 +33,8 @@ mod rebuild;
 mod servo;
 mod shares;
 
+pub use kernel::wide_kernel_available;
+
 use std::time::Instant;
 
 #[cfg(doc)]
