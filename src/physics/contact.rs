@@ -185,20 +185,43 @@ pub fn pair_force_rotated<S: ContactStyle, D: Dim>(
     c: &LawConsts<S>,
     p: &PairInput<D>,
     k: PairCoeffs,
+    spring: D::Vector,
+) -> PairOutput<D> {
+    contact_force::<S, D, false>(c, p.n, p.delta, p.vrel, p.mu, k, spring)
+}
+
+/// [`pair_force_rotated`] from the unit normal, overlap, relative surface velocity and
+/// friction alone. `SELECT` computes both outcomes of the Coulomb cap and keeps one (a select
+/// in place of the branch), so that a loop over several pairs has no branch and the compiler
+/// runs it several pairs per instruction; either way the same operations give the same bits.
+#[inline(always)]
+pub fn contact_force<S: ContactStyle, D: Dim, const SELECT: bool>(
+    c: &LawConsts<S>,
+    n: D::Vector,
+    delta: f64,
+    vrel: D::Vector,
+    mu: f64,
+    k: PairCoeffs,
     mut spring: D::Vector,
 ) -> PairOutput<D> {
     let PairCoeffs { kn, kt, cn, ct } = k;
-    let vn = p.vrel.dot(p.n);
-    let vt = p.vrel - p.n * vn;
-    let f_el = S::normal_force(kn, p.delta);
+    let vn = vrel.dot(n);
+    let vt = vrel - n * vn;
+    let f_el = S::normal_force(kn, delta);
     // Approaching (vn < 0) the dashpot adds to the repulsion.
     let fn_ = f_el - cn * vn;
     spring += vt * (kt * c.dt);
     let damp = vt * ct;
     let mut ft = spring + damp;
-    let fmax = p.mu * fn_.max(0.0);
+    let fmax = mu * fn_.max(0.0);
     let ft2 = ft.length_squared();
-    if ft2 > fmax * fmax {
+    if SELECT {
+        // ft2 > fmax² ≥ 0 implies ft2 > 0: the branch's inner test always holds there.
+        let cap = ft2 > fmax * fmax;
+        let capped = ft * (fmax / ft2.sqrt());
+        spring = if cap { capped - damp } else { spring };
+        ft = if cap { capped } else { ft };
+    } else if ft2 > fmax * fmax {
         ft = if ft2 > 0.0 {
             ft * (fmax / ft2.sqrt())
         } else {
@@ -209,8 +232,8 @@ pub fn pair_force_rotated<S: ContactStyle, D: Dim>(
     PairOutput {
         fn_,
         ft_spring: spring,
-        force_i: ft - p.n * fn_,
-        cross: D::cross(p.n, ft),
+        force_i: ft - n * fn_,
+        cross: D::cross(n, ft),
         kn,
     }
 }

@@ -10,8 +10,8 @@ pub mod law;
 mod timestep;
 
 pub use contact::{
-    LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force, pair_force_a,
-    pair_force_rotated, pair_force_with, rotate_spring,
+    LawConsts, PairCoeffs, PairInput, PairOutput, contact_force, pair_coeffs, pair_force,
+    pair_force_a, pair_force_rotated, pair_force_with, rotate_spring,
 };
 pub(crate) use law::with_style;
 pub use law::{

@@ -12,13 +12,16 @@
 //!    straight-line work on [`Lanes`], a structure of arrays, with every branch a select, so
 //!    the compiler runs several pairs per instruction (nearly all of a contact's square roots
 //!    and divisions are here; pairs apart, 40 % of a Verlet list, cost none);
-//! 3. [`window_forces`]: the forces of those that touch (δ > 0, the exact test), in pair
-//!    order, so the same additions in the same order as one pair at a time.
+//! 3. [`window_forces`]: the forces of those that touch (δ > 0, the exact test), added to the
+//!    grains in pair order, so the same additions in the same order as one pair at a time.
 //!
 //! Each lane runs the operations [`pair_force_a`] runs for one pair, in the same order, so the
 //! results are the same bits. On a CPU with AVX2 the kernel runs as a copy compiled for it
 //! ([`block_pairs_avx2`], chosen at run time), four pairs per instruction: IEEE arithmetic
-//! lane by lane, no fused multiply–add, so again the same bits.
+//! lane by lane, no fused multiply–add, so again the same bits. That copy also rotates the
+//! springs in pass 2 and computes every listed pair's force in lanes
+//! ([`window_contacts`](super::lanes::window_contacts), pass 2b: relative velocity, dashpots,
+//! Coulomb cap as a select), so that pass 3 only adds the results.
 //!
 //! A law that [keeps the contact radius](ContactStyle::KEEPS_CONTACT_RADIUS) (Hertz–Mindlin, for
 //! its tangential rescale) reads each listed pair's radius of the last step in pass 2 and
@@ -26,6 +29,7 @@
 //! touched.
 
 use super::super::Wall;
+use super::lanes::{Lanes, ang_lane, set_ang_lane, window_contacts};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{
     ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_a,
@@ -33,7 +37,7 @@ use crate::physics::{
 };
 
 /// Pairs per window of the grain–grain kernel.
-const WINDOW: usize = 16;
+pub(super) const WINDOW: usize = 16;
 
 /// The grain arrays the contact kernel reads (borrowed apart from the force arrays it writes).
 pub(super) struct KernelView<'a, D: Dim> {
@@ -93,50 +97,6 @@ pub(super) struct WallSum {
     pub(super) contacts: usize,
 }
 
-/// A window's listed pairs, one lane each: what pass 1 found (j − i and the radii), what pass
-/// 2 gathers (masses, the contact radius of the last step) and what it computes.
-#[derive(Clone, Copy)]
-struct Lanes {
-    /// x_j − x_i, by axis.
-    dx: [[f64; WINDOW]; 3],
-    ri: [f64; WINDOW],
-    rj: [f64; WINDOW],
-    mi: [f64; WINDOW],
-    mj: [f64; WINDOW],
-    a_old: [f64; WINDOW],
-    /// The stored tangential spring, by axis; pass 2 scales and rotates it.
-    ft: [[f64; WINDOW]; 3],
-    /// The unit normal, by axis.
-    n: [[f64; WINDOW]; 3],
-    delta: [f64; WINDOW],
-    a: [f64; WINDOW],
-    kn: [f64; WINDOW],
-    kt: [f64; WINDOW],
-    cn: [f64; WINDOW],
-    ct: [f64; WINDOW],
-    scale: [f64; WINDOW],
-}
-
-impl Lanes {
-    const EMPTY: Self = Self {
-        dx: [[0.0; WINDOW]; 3],
-        ri: [0.0; WINDOW],
-        rj: [0.0; WINDOW],
-        mi: [0.0; WINDOW],
-        mj: [0.0; WINDOW],
-        a_old: [0.0; WINDOW],
-        ft: [[0.0; WINDOW]; 3],
-        n: [[0.0; WINDOW]; 3],
-        delta: [0.0; WINDOW],
-        a: [0.0; WINDOW],
-        kn: [0.0; WINDOW],
-        kt: [0.0; WINDOW],
-        cn: [0.0; WINDOW],
-        ct: [0.0; WINDOW],
-        scale: [0.0; WINDOW],
-    };
-}
-
 /// Whether this CPU can run [`block_pairs_avx2`].
 pub fn wide_kernel_available() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -164,9 +124,10 @@ pub(super) unsafe fn block_pairs_avx2<S: ContactStyle, D: Dim>(
 }
 
 /// The block's grain–grain contacts, window by window (see the module documentation). `WIDE`
-/// (the AVX2 copy) also rotates the springs in the lanes of pass 2, four at a time; the
-/// baseline copy, whose lanes the compiler does not vectorise, rotates each touching pair's
-/// spring in pass 3 with [`rotate_spring`]'s branches (the same operations: the same bits).
+/// (the AVX2 copy) also rotates the springs in the lanes of pass 2 and computes the forces in
+/// the lanes of pass 2b, four at a time; the baseline copy, whose lanes the compiler does not
+/// vectorise, rotates each touching pair's spring with [`rotate_spring`]'s branches and
+/// computes its force in pass 3 (the same operations: the same bits).
 #[inline(always)]
 pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
     c: &LawConsts<S>,
@@ -184,6 +145,9 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
         let m = WINDOW.min(np - k0);
         let nt = window_near(sh, p0, k0, m, &mut near, &mut lanes, task);
         window_geometry::<S, D, WIDE>(c, sh, p0, &near, nt, &mut lanes, task);
+        if WIDE {
+            window_contacts::<S, D>(c, nt, &mut lanes);
+        }
         window_forces::<S, D, WIDE>(c, sh, p0, &near, &lanes, nt, task);
         k0 += m;
     }
@@ -252,20 +216,38 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
     lanes: &mut Lanes,
     task: &BlockTask<'_, D>,
 ) {
-    let (pi, pj) = (sh.pi, sh.pj);
-    if c.needs_mass || S::KEEPS_CONTACT_RADIUS {
+    let (pi, pj, view) = (sh.pi, sh.pj, &sh.view);
+    if c.needs_mass || S::KEEPS_CONTACT_RADIUS || WIDE {
         for (l, &k) in near.iter().enumerate().take(nt) {
             let p = p0 + k;
+            // SAFETY: as in `window_near`.
+            let (i, j) = unsafe { (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize) };
             if c.needs_mass {
                 // SAFETY: as in `window_near`.
                 unsafe {
-                    let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
-                    lanes.mi[l] = *sh.view.mass.get_unchecked(i);
-                    lanes.mj[l] = *sh.view.mass.get_unchecked(j);
+                    lanes.mi[l] = *view.mass.get_unchecked(i);
+                    lanes.mj[l] = *view.mass.get_unchecked(j);
                 }
             }
             if S::KEEPS_CONTACT_RADIUS {
                 lanes.a_old[l] = task.pa[k];
+            }
+            if WIDE {
+                // SAFETY: as in `window_near`.
+                let (vi, vj, wi, wj) = unsafe {
+                    (
+                        *view.vel.get_unchecked(i),
+                        *view.vel.get_unchecked(j),
+                        *view.omega.get_unchecked(i),
+                        *view.omega.get_unchecked(j),
+                    )
+                };
+                for a in 0..D::DIM {
+                    lanes.vi[a][l] = D::get(vi, a);
+                    lanes.vj[a][l] = D::get(vj, a);
+                }
+                set_ang_lane::<D>(&mut lanes.wi, l, wi);
+                set_ang_lane::<D>(&mut lanes.wj, l, wj);
             }
         }
     }
@@ -382,45 +364,59 @@ fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
         if S::KEEPS_CONTACT_RADIUS {
             pa_b[k] = lanes.a[t];
         }
-        let (mut n, mut spring) = (D::Vector::ZERO, D::Vector::ZERO);
-        for a in 0..D::DIM {
-            D::set(&mut n, a, lanes.n[a][t]);
-            D::set(&mut spring, a, lanes.ft[a][t]);
-        }
-        if !WIDE {
+        // The contact's normal force, new spring, force on i and n × F_t.
+        let (fn_, spring, force_i, cross) = if WIDE {
+            let (mut spring, mut force_i) = (D::Vector::ZERO, D::Vector::ZERO);
+            for a in 0..D::DIM {
+                D::set(&mut spring, a, lanes.spring[a][t]);
+                D::set(&mut force_i, a, lanes.force[a][t]);
+            }
+            (
+                lanes.fn_[t],
+                spring,
+                force_i,
+                ang_lane::<D>(&lanes.cross, t),
+            )
+        } else {
+            let (mut n, mut spring) = (D::Vector::ZERO, D::Vector::ZERO);
+            for a in 0..D::DIM {
+                D::set(&mut n, a, lanes.n[a][t]);
+                D::set(&mut spring, a, lanes.ft[a][t]);
+            }
             if S::KEEPS_CONTACT_RADIUS {
                 spring = spring * lanes.scale[t];
             }
             spring = rotate_spring(spring, n);
-        }
-        let coeffs = PairCoeffs {
-            kn: lanes.kn[t],
-            kt: lanes.kt[t],
-            cn: lanes.cn[t],
-            ct: lanes.ct[t],
+            let coeffs = PairCoeffs {
+                kn: lanes.kn[t],
+                kt: lanes.kt[t],
+                cn: lanes.cn[t],
+                ct: lanes.ct[t],
+            };
+            // SAFETY: as in `window_near`.
+            let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, coeffs, spring) };
+            (out.fn_, out.ft_spring, out.force_i, out.cross)
         };
-        // SAFETY: as in `window_near`.
-        let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, coeffs, spring) };
-        let fpos = out.fn_.max(0.0);
+        let fpos = fn_.max(0.0);
         // SAFETY: i lies in this block (block_start), so i − base < f_b.len(); j − base is
-        // used only when j < end. radius has every grain.
+        // used only when j < end.
         unsafe {
             let li = i - base;
-            *f_b.get_unchecked_mut(li) += out.force_i;
-            *t_b.get_unchecked_mut(li) += out.cross * *view.radius.get_unchecked(i);
+            *f_b.get_unchecked_mut(li) += force_i;
+            *t_b.get_unchecked_mut(li) += cross * lanes.ri[t];
             *s_b.get_unchecked_mut(li) += fpos;
             if j < end {
                 let lj = j - base;
-                *f_b.get_unchecked_mut(lj) -= out.force_i;
-                *t_b.get_unchecked_mut(lj) += out.cross * *view.radius.get_unchecked(j);
+                *f_b.get_unchecked_mut(lj) -= force_i;
+                *t_b.get_unchecked_mut(lj) += cross * lanes.rj[t];
                 *s_b.get_unchecked_mut(lj) += fpos;
             } else {
-                pf_b[k] = out.force_i;
-                pc_b[k] = out.cross;
+                pf_b[k] = force_i;
+                pc_b[k] = cross;
             }
         }
-        ft_b[k] = out.ft_spring;
-        fn_b[k] = out.fn_;
+        ft_b[k] = spring;
+        fn_b[k] = fn_;
     }
 }
 

@@ -29,6 +29,7 @@
 mod forces;
 mod integrate;
 mod kernel;
+mod lanes;
 mod rebuild;
 mod servo;
 mod shares;

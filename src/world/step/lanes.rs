@@ -1,0 +1,142 @@
+//! The pair kernel's lanes: a window's listed pairs as a structure of arrays (one lane a
+//! pair), and pass 2b of the AVX2 copy, which computes every lane's contact force at once.
+
+use super::kernel::WINDOW;
+use crate::math::Dim;
+use crate::physics::{ContactStyle, LawConsts, PairCoeffs, contact_force};
+
+/// A window's listed pairs, one lane each: what pass 1 found (j − i and the radii), what pass
+/// 2 gathers (masses, the contact radius of the last step and, for the AVX2 copy, the grains'
+/// velocities) and what passes 2 and 2b compute.
+#[derive(Clone, Copy)]
+pub(super) struct Lanes {
+    /// x_j − x_i, by axis.
+    pub(super) dx: [[f64; WINDOW]; 3],
+    pub(super) ri: [f64; WINDOW],
+    pub(super) rj: [f64; WINDOW],
+    pub(super) mi: [f64; WINDOW],
+    pub(super) mj: [f64; WINDOW],
+    pub(super) a_old: [f64; WINDOW],
+    /// The stored tangential spring, by axis; pass 2 scales and rotates it.
+    pub(super) ft: [[f64; WINDOW]; 3],
+    /// The unit normal, by axis.
+    pub(super) n: [[f64; WINDOW]; 3],
+    pub(super) delta: [f64; WINDOW],
+    pub(super) a: [f64; WINDOW],
+    pub(super) kn: [f64; WINDOW],
+    pub(super) kt: [f64; WINDOW],
+    pub(super) cn: [f64; WINDOW],
+    pub(super) ct: [f64; WINDOW],
+    pub(super) scale: [f64; WINDOW],
+    /// The AVX2 copy's pass 2b (see [`window_contacts`]): the grains' velocities and angular
+    /// velocities (by [`ang_row`]), and the contact's normal force, new spring, force on i and
+    /// n × F_t.
+    pub(super) vi: [[f64; WINDOW]; 3],
+    pub(super) vj: [[f64; WINDOW]; 3],
+    pub(super) wi: [[f64; WINDOW]; 3],
+    pub(super) wj: [[f64; WINDOW]; 3],
+    pub(super) fn_: [f64; WINDOW],
+    pub(super) spring: [[f64; WINDOW]; 3],
+    pub(super) force: [[f64; WINDOW]; 3],
+    pub(super) cross: [[f64; WINDOW]; 3],
+}
+
+impl Lanes {
+    pub(super) const EMPTY: Self = Self {
+        dx: [[0.0; WINDOW]; 3],
+        ri: [0.0; WINDOW],
+        rj: [0.0; WINDOW],
+        mi: [0.0; WINDOW],
+        mj: [0.0; WINDOW],
+        a_old: [0.0; WINDOW],
+        ft: [[0.0; WINDOW]; 3],
+        n: [[0.0; WINDOW]; 3],
+        delta: [0.0; WINDOW],
+        a: [0.0; WINDOW],
+        kn: [0.0; WINDOW],
+        kt: [0.0; WINDOW],
+        cn: [0.0; WINDOW],
+        ct: [0.0; WINDOW],
+        scale: [0.0; WINDOW],
+        vi: [[0.0; WINDOW]; 3],
+        vj: [[0.0; WINDOW]; 3],
+        wi: [[0.0; WINDOW]; 3],
+        wj: [[0.0; WINDOW]; 3],
+        fn_: [0.0; WINDOW],
+        spring: [[0.0; WINDOW]; 3],
+        force: [[0.0; WINDOW]; 3],
+        cross: [[0.0; WINDOW]; 3],
+    };
+}
+
+/// How many rows of [`Lanes`] an angular vector fills: 1 in 2D (its z component), 3 in 3D.
+#[inline(always)]
+const fn ang_rows<D: Dim>() -> usize {
+    if D::DIM == 2 { 1 } else { 3 }
+}
+
+/// Which component of [`Dim::ang_to_xyz`] row `r` of [`Lanes`] holds.
+#[inline(always)]
+const fn ang_row<D: Dim>(r: usize) -> usize {
+    3 - ang_rows::<D>() + r
+}
+
+/// Lane `l` of an angular vector's rows.
+#[inline(always)]
+pub(super) fn ang_lane<D: Dim>(rows: &[[f64; WINDOW]; 3], l: usize) -> D::Angular {
+    let mut xyz = [0.0; 3];
+    for r in 0..ang_rows::<D>() {
+        xyz[ang_row::<D>(r)] = rows[r][l];
+    }
+    D::ang_from_xyz(xyz)
+}
+
+/// Store an angular vector in lane `l` of its rows.
+#[inline(always)]
+pub(super) fn set_ang_lane<D: Dim>(rows: &mut [[f64; WINDOW]; 3], l: usize, w: D::Angular) {
+    let xyz = D::ang_to_xyz(w);
+    for r in 0..ang_rows::<D>() {
+        rows[r][l] = xyz[ang_row::<D>(r)];
+    }
+}
+
+/// Window pass 2b, the AVX2 copy's: the contact force of each of the first `nt` lanes, as
+/// [`pair_contact`] computes it (the same operations in the same order, the Coulomb cap as a
+/// select), from what pass 2 left in the lanes; lanes apart compute values never read.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub(super) fn window_contacts<S: ContactStyle, D: Dim>(
+    c: &LawConsts<S>,
+    nt: usize,
+    lanes: &mut Lanes,
+) {
+    let nv = ((nt + 3) & !3).min(WINDOW);
+    for l in 0..nv {
+        // Built whole from the rows (no per-axis indexing, whose bounds checks would keep the
+        // loop from being vectorised).
+        let row = |r: &[[f64; WINDOW]; 3]| D::from_xyz([r[0][l], r[1][l], r[2][l]]);
+        let (n, spring, vi, vj) = (
+            row(&lanes.n),
+            row(&lanes.ft),
+            row(&lanes.vi),
+            row(&lanes.vj),
+        );
+        let (wi, wj) = (ang_lane::<D>(&lanes.wi, l), ang_lane::<D>(&lanes.wj, l));
+        let (ri, rj) = (lanes.ri[l], lanes.rj[l]);
+        let vrel = (vj + D::ang_cross(wj, n * (-rj))) - (vi + D::ang_cross(wi, n * ri));
+        let coeffs = PairCoeffs {
+            kn: lanes.kn[l],
+            kt: lanes.kt[l],
+            cn: lanes.cn[l],
+            ct: lanes.ct[l],
+        };
+        let out = contact_force::<S, D, true>(c, n, lanes.delta[l], vrel, c.mu, coeffs, spring);
+        lanes.fn_[l] = out.fn_;
+        let (sp, fo) = (D::to_xyz(out.ft_spring), D::to_xyz(out.force_i));
+        for a in 0..D::DIM {
+            lanes.spring[a][l] = sp[a];
+            lanes.force[a][l] = fo[a];
+        }
+        set_ang_lane::<D>(&mut lanes.cross, l, out.cross);
+    }
+}
