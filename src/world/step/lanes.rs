@@ -100,9 +100,10 @@ pub(super) fn set_ang_lane<D: Dim>(rows: &mut [[f64; WINDOW]; 3], l: usize, w: D
     }
 }
 
-/// Window pass 2b, the AVX2 copy's: the contact force of each of the first `nt` lanes, as
-/// [`pair_contact`] computes it (the same operations in the same order, the Coulomb cap as a
-/// select), from what pass 2 left in the lanes; lanes apart compute values never read.
+/// Window pass 2b, the AVX2 copy's: the contact force of each of the first `nt` lanes, as the
+/// baseline copy's `pair_contact` computes it (the same operations in the same order, the
+/// Coulomb cap as a select), from what pass 2 left in the lanes; lanes apart compute values
+/// never read.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)]
 pub(super) fn window_contacts<S: ContactStyle, D: Dim>(
