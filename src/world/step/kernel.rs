@@ -4,9 +4,10 @@
 //!
 //! Pairs go in windows of [`WINDOW`], in three passes, none with a branch that depends on the
 //! data until the forces:
-//! 1. [`window_near`]: which pairs may touch (d² < (Rᵢ+Rⱼ)², a margin above rounding): their
-//!    indices and springs are kept in a short list; every pair's spring and normal force are
-//!    cleared, as is right for those apart;
+//! 1. [`near_pairs`] (`near.rs`; four pairs at a time in the AVX2 copy): which pairs may
+//!    touch (d² < (Rᵢ+Rⱼ)², a margin above rounding): their indices and springs are kept in a
+//!    short list; every pair's spring and normal force are cleared, as is right for those
+//!    apart;
 //! 2. [`window_geometry`]: for the listed pairs, the geometry, the law's stiffnesses and
 //!    dashpots, and the stored spring scaled and rotated into the new tangent plane:
 //!    straight-line work on [`Lanes`], a structure of arrays, with every branch a select, so
@@ -29,7 +30,10 @@
 //! touched.
 
 use super::super::Wall;
-use super::lanes::{Lanes, ang_lane, set_ang_lane, window_contacts};
+use super::lanes::{Lanes, ang_lane, lane, set_ang_lane, set_lane, window_contacts};
+use super::near::near_pairs;
+#[cfg(target_arch = "x86_64")]
+use super::near::{gather_quads, near_quads};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{
     ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_a,
@@ -136,6 +140,11 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
 ) {
     let p0 = sh.block_start[task.b] as usize;
     let np = task.ft.len();
+    // Pass 3's unchecked writes rest on this: every per-pair array of the block has its length.
+    assert!(
+        [task.fn_.len(), task.pf.len(), task.pc.len(), task.pa.len()] == [np; 4],
+        "pair state arrays of unequal lengths (a bug: please report it)"
+    );
     let mut k0 = 0;
     // Filled anew by every window (only the first `nt` entries are read); set up once here,
     // so that no window pays for clearing them.
@@ -143,61 +152,25 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
     let mut near = [0usize; WINDOW];
     while k0 < np {
         let m = WINDOW.min(np - k0);
-        let nt = window_near(sh, p0, k0, m, &mut near, &mut lanes, task);
+        let nt = if WIDE {
+            // SAFETY: WIDE only in the AVX2 copy (`block_pairs_avx2`); k0 + m ≤ np.
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                near_quads(sh, p0, k0, m, &mut near, &mut lanes, task)
+            }
+            // (There is no AVX2 copy elsewhere: never taken.)
+            #[cfg(not(target_arch = "x86_64"))]
+            near_pairs(sh, p0, k0, 0..m, 0, &mut near, &mut lanes, task)
+        } else {
+            near_pairs(sh, p0, k0, 0..m, 0, &mut near, &mut lanes, task)
+        };
         window_geometry::<S, D, WIDE>(c, sh, p0, &near, nt, &mut lanes, task);
         if WIDE {
             window_contacts::<S, D>(c, nt, &mut lanes);
         }
-        window_forces::<S, D, WIDE>(c, sh, p0, &near, &lanes, nt, task);
+        window_forces::<S, D, WIDE>(c, sh, &near, &lanes, nt, task);
         k0 += m;
     }
-}
-
-/// Window pass 1: which of the block's pairs `k0..k0 + m` may touch; returns how many, whose
-/// indices are the first entries of `near` and whose centre offsets, radii and old springs
-/// the first lanes of `lanes`. Clears every pair's spring and normal force.
-#[inline(always)]
-fn window_near<D: Dim>(
-    sh: &Shared<'_, D>,
-    p0: usize,
-    k0: usize,
-    m: usize,
-    near: &mut [usize; WINDOW],
-    lanes: &mut Lanes,
-    task: &mut BlockTask<'_, D>,
-) -> usize {
-    let (pi, pj, view) = (sh.pi, sh.pj, &sh.view);
-    let (ft_b, fn_b) = (&mut *task.ft, &mut *task.fn_);
-    let mut nt = 0;
-    for q in 0..m {
-        let k = k0 + q;
-        let p = p0 + k;
-        // SAFETY: pair indices are valid slots (check_pair_indices after every build);
-        // p < pi.len() as k < np.
-        let (dx, ri, rj) = unsafe {
-            let (i, j) = (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize);
-            let dx: D::Vector = *view.pos.get_unchecked(j) - *view.pos.get_unchecked(i);
-            (
-                dx,
-                *view.radius.get_unchecked(i),
-                *view.radius.get_unchecked(j),
-            )
-        };
-        let rs = ri + rj;
-        let close = dx.length_squared() < rs * rs * (1.0 + 1e-9);
-        // Written to lane nt, which the next pair overwrites unless this one is close.
-        near[nt] = k;
-        for a in 0..D::DIM {
-            lanes.dx[a][nt] = D::get(dx, a);
-            lanes.ft[a][nt] = D::get(ft_b[k], a);
-        }
-        lanes.ri[nt] = ri;
-        lanes.rj[nt] = rj;
-        nt += close as usize;
-        ft_b[k] = D::Vector::ZERO;
-        fn_b[k] = f64::NAN;
-    }
-    nt
 }
 
 /// Window pass 2: the geometry of the first `nt` lanes (unit normal, overlap, negative when
@@ -217,38 +190,49 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
     task: &BlockTask<'_, D>,
 ) {
     let (pi, pj, view) = (sh.pi, sh.pj, &sh.view);
-    if c.needs_mass || S::KEEPS_CONTACT_RADIUS || WIDE {
-        for (l, &k) in near.iter().enumerate().take(nt) {
-            let p = p0 + k;
-            // SAFETY: as in `window_near`.
-            let (i, j) = unsafe { (*pi.get_unchecked(p) as usize, *pj.get_unchecked(p) as usize) };
-            if c.needs_mass {
-                // SAFETY: as in `window_near`.
-                unsafe {
-                    lanes.mi[l] = *view.mass.get_unchecked(i);
-                    lanes.mj[l] = *view.mass.get_unchecked(j);
-                }
+    #[cfg(target_arch = "x86_64")]
+    if WIDE {
+        // SAFETY: WIDE only in the AVX2 copy; every entry of `near` is a pair of the block
+        // (pass 1 fills the lanes past the listed ones with pairs of its own, or zeros).
+        unsafe { gather_quads(c, sh, p0, near, nt, lanes, task) };
+    }
+    let gathered = if WIDE && cfg!(target_arch = "x86_64") {
+        0
+    } else {
+        nt
+    };
+    for (l, &k) in near.iter().enumerate().take(gathered) {
+        let p = p0 + k;
+        // SAFETY: as in `near_pairs`.
+        let (i, j) = unsafe { (*pi.get_unchecked(p), *pj.get_unchecked(p)) };
+        // Kept for pass 3.
+        lanes.gi[l] = i;
+        lanes.gj[l] = j;
+        let (i, j) = (i as usize, j as usize);
+        if c.needs_mass {
+            // SAFETY: as in `near_pairs`.
+            unsafe {
+                lanes.mi[l] = *view.mass.get_unchecked(i);
+                lanes.mj[l] = *view.mass.get_unchecked(j);
             }
-            if S::KEEPS_CONTACT_RADIUS {
-                lanes.a_old[l] = task.pa[k];
-            }
-            if WIDE {
-                // SAFETY: as in `window_near`.
-                let (vi, vj, wi, wj) = unsafe {
-                    (
-                        *view.vel.get_unchecked(i),
-                        *view.vel.get_unchecked(j),
-                        *view.omega.get_unchecked(i),
-                        *view.omega.get_unchecked(j),
-                    )
-                };
-                for a in 0..D::DIM {
-                    lanes.vi[a][l] = D::get(vi, a);
-                    lanes.vj[a][l] = D::get(vj, a);
-                }
-                set_ang_lane::<D>(&mut lanes.wi, l, wi);
-                set_ang_lane::<D>(&mut lanes.wj, l, wj);
-            }
+        }
+        if S::KEEPS_CONTACT_RADIUS {
+            lanes.a_old[l] = task.pa[k];
+        }
+        if WIDE {
+            // SAFETY: as in `near_pairs`.
+            let (vi, vj, wi, wj) = unsafe {
+                (
+                    *view.vel.get_unchecked(i),
+                    *view.vel.get_unchecked(j),
+                    *view.omega.get_unchecked(i),
+                    *view.omega.get_unchecked(j),
+                )
+            };
+            set_lane::<D>(&mut lanes.vi, l, vi);
+            set_lane::<D>(&mut lanes.vj, l, vj);
+            set_ang_lane::<D>(&mut lanes.wi, l, wi);
+            set_ang_lane::<D>(&mut lanes.wj, l, wj);
         }
     }
     // Wide: whole groups of four lanes (the lanes past `nt` hold earlier or zero values,
@@ -331,50 +315,41 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
 
 /// Window pass 3: the forces of the first `nt` pairs of `near` that touch, added to the
 /// block's grains (or kept for the gather of stage 5 when the second grain lies in a later
-/// block), and their new springs, contact radii and normal forces.
+/// block), and their new springs, contact radii and normal forces. The AVX2 copy only adds
+/// what pass 2b left in the lanes; the baseline copy computes each force here first.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 // `!(delta > 0.0)` is meant: it is true for NaN, which `delta <= 0.0` is not.
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
-// The lane index reads `near` and several lanes' arrays at once.
-#[allow(clippy::needless_range_loop)]
 fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
     c: &LawConsts<S>,
     sh: &Shared<'_, D>,
-    p0: usize,
     near: &[usize; WINDOW],
     lanes: &Lanes,
     nt: usize,
     task: &mut BlockTask<'_, D>,
 ) {
-    let (pi, pj, view) = (sh.pi, sh.pj, &sh.view);
+    let view = &sh.view;
     let base = task.b * sh.bsz;
     let end = base + task.f.len();
     let (ft_b, fn_b, pf_b, pc_b) = (&mut *task.ft, &mut *task.fn_, &mut *task.pf, &mut *task.pc);
     let pa_b = &mut *task.pa;
     let (f_b, t_b, s_b) = (&mut *task.f, &mut *task.t, &mut *task.s);
-    for t in 0..nt {
-        let (k, delta) = (near[t], lanes.delta[t]);
-        let (i, j) = (pi[p0 + k] as usize, pj[p0 + k] as usize);
+    for t in 0..nt.min(WINDOW) {
+        let delta = lanes.delta[t];
         // `delta > 0` is false for NaN (coincident centres): not a contact.
         if !(delta > 0.0) {
             continue;
         }
-        // This step's contact radius replaces the last step's (read in pass 2).
-        if S::KEEPS_CONTACT_RADIUS {
-            pa_b[k] = lanes.a[t];
-        }
-        // The contact's normal force, new spring, force on i and n × F_t.
-        let (fn_, spring, force_i, cross) = if WIDE {
-            let (mut spring, mut force_i) = (D::Vector::ZERO, D::Vector::ZERO);
-            for a in 0..D::DIM {
-                D::set(&mut spring, a, lanes.spring[a][t]);
-                D::set(&mut force_i, a, lanes.force[a][t]);
-            }
+        let (k, i, j) = (near[t], lanes.gi[t] as usize, lanes.gj[t] as usize);
+        // The contact's normal force, new spring, force on i, and torques on i and j.
+        let (fn_, fpos, spring, force_i, ti, tj, cross) = if WIDE {
             (
                 lanes.fn_[t],
-                spring,
-                force_i,
+                lanes.fpos[t],
+                lane::<D>(&lanes.spring, t),
+                lane::<D>(&lanes.force, t),
+                ang_lane::<D>(&lanes.ti, t),
+                ang_lane::<D>(&lanes.tj, t),
                 ang_lane::<D>(&lanes.cross, t),
             )
         } else {
@@ -393,30 +368,43 @@ fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
                 cn: lanes.cn[t],
                 ct: lanes.ct[t],
             };
-            // SAFETY: as in `window_near`.
+            // SAFETY: as in `near_pairs`.
             let out = unsafe { pair_contact::<S, D>(c, view, i, j, n, delta, coeffs, spring) };
-            (out.fn_, out.ft_spring, out.force_i, out.cross)
+            (
+                out.fn_,
+                out.fn_.max(0.0),
+                out.ft_spring,
+                out.force_i,
+                out.cross * lanes.ri[t],
+                out.cross * lanes.rj[t],
+                out.cross,
+            )
         };
-        let fpos = fn_.max(0.0);
-        // SAFETY: i lies in this block (block_start), so i − base < f_b.len(); j − base is
-        // used only when j < end.
+        // SAFETY: k < np, the length of every per-pair array of the block (asserted in
+        // `block_pairs`);
+        // i lies in this block (block_start), so i − base < f_b.len(); j − base is used only
+        // when j < end.
         unsafe {
+            // This step's contact radius replaces the last step's (read in pass 2).
+            if S::KEEPS_CONTACT_RADIUS {
+                *pa_b.get_unchecked_mut(k) = lanes.a[t];
+            }
             let li = i - base;
             *f_b.get_unchecked_mut(li) += force_i;
-            *t_b.get_unchecked_mut(li) += cross * lanes.ri[t];
+            *t_b.get_unchecked_mut(li) += ti;
             *s_b.get_unchecked_mut(li) += fpos;
             if j < end {
                 let lj = j - base;
                 *f_b.get_unchecked_mut(lj) -= force_i;
-                *t_b.get_unchecked_mut(lj) += cross * lanes.rj[t];
+                *t_b.get_unchecked_mut(lj) += tj;
                 *s_b.get_unchecked_mut(lj) += fpos;
             } else {
-                pf_b[k] = force_i;
-                pc_b[k] = cross;
+                *pf_b.get_unchecked_mut(k) = force_i;
+                *pc_b.get_unchecked_mut(k) = cross;
             }
+            *ft_b.get_unchecked_mut(k) = spring;
+            *fn_b.get_unchecked_mut(k) = fn_;
         }
-        ft_b[k] = spring;
-        fn_b[k] = fn_;
     }
 }
 

@@ -10,6 +10,9 @@ use crate::physics::{ContactStyle, LawConsts, PairCoeffs, contact_force};
 /// velocities) and what passes 2 and 2b compute.
 #[derive(Clone, Copy)]
 pub(super) struct Lanes {
+    /// The pair's grains i and j (pass 1), read again by passes 2 and 3.
+    pub(super) gi: [u32; WINDOW],
+    pub(super) gj: [u32; WINDOW],
     /// x_j − x_i, by axis.
     pub(super) dx: [[f64; WINDOW]; 3],
     pub(super) ri: [f64; WINDOW],
@@ -29,8 +32,9 @@ pub(super) struct Lanes {
     pub(super) ct: [f64; WINDOW],
     pub(super) scale: [f64; WINDOW],
     /// The AVX2 copy's pass 2b (see [`window_contacts`]): the grains' velocities and angular
-    /// velocities (by [`ang_row`]), and the contact's normal force, new spring, force on i and
-    /// n × F_t.
+    /// velocities (by [`ang_lane`]), and the contact's normal force, new spring, force on i and
+    /// n × F_t; and what pass 3 adds to the grains: the torques (n × F_t) Rᵢ and (n × F_t) Rⱼ
+    /// (by [`ang_lane`]) and max(F_n, 0).
     pub(super) vi: [[f64; WINDOW]; 3],
     pub(super) vj: [[f64; WINDOW]; 3],
     pub(super) wi: [[f64; WINDOW]; 3],
@@ -39,10 +43,15 @@ pub(super) struct Lanes {
     pub(super) spring: [[f64; WINDOW]; 3],
     pub(super) force: [[f64; WINDOW]; 3],
     pub(super) cross: [[f64; WINDOW]; 3],
+    pub(super) ti: [[f64; WINDOW]; 3],
+    pub(super) tj: [[f64; WINDOW]; 3],
+    pub(super) fpos: [f64; WINDOW],
 }
 
 impl Lanes {
     pub(super) const EMPTY: Self = Self {
+        gi: [0; WINDOW],
+        gj: [0; WINDOW],
         dx: [[0.0; WINDOW]; 3],
         ri: [0.0; WINDOW],
         rj: [0.0; WINDOW],
@@ -66,37 +75,51 @@ impl Lanes {
         spring: [[0.0; WINDOW]; 3],
         force: [[0.0; WINDOW]; 3],
         cross: [[0.0; WINDOW]; 3],
+        ti: [[0.0; WINDOW]; 3],
+        tj: [[0.0; WINDOW]; 3],
+        fpos: [0.0; WINDOW],
     };
 }
 
-/// How many rows of [`Lanes`] an angular vector fills: 1 in 2D (its z component), 3 in 3D.
+/// Lane `l` of a vector's rows (the first two in 2D). Written out axis by axis, without a
+/// loop, so that the compiler never keeps a loop over the axes in the gathers.
 #[inline(always)]
-const fn ang_rows<D: Dim>() -> usize {
-    if D::DIM == 2 { 1 } else { 3 }
+pub(super) fn set_lane<D: Dim>(rows: &mut [[f64; WINDOW]; 3], l: usize, v: D::Vector) {
+    let xyz = D::to_xyz(v);
+    rows[0][l] = xyz[0];
+    rows[1][l] = xyz[1];
+    if D::DIM == 3 {
+        rows[2][l] = xyz[2];
+    }
 }
 
-/// Which component of [`Dim::ang_to_xyz`] row `r` of [`Lanes`] holds.
+/// Lane `l` of a vector's rows.
 #[inline(always)]
-const fn ang_row<D: Dim>(r: usize) -> usize {
-    3 - ang_rows::<D>() + r
+pub(super) fn lane<D: Dim>(rows: &[[f64; WINDOW]; 3], l: usize) -> D::Vector {
+    D::from_xyz([rows[0][l], rows[1][l], rows[2][l]])
 }
 
-/// Lane `l` of an angular vector's rows.
+/// Lane `l` of an angular vector's rows: in 3D its x, y and z in rows 0, 1 and 2; in 2D its
+/// one component (z) in row 0.
 #[inline(always)]
 pub(super) fn ang_lane<D: Dim>(rows: &[[f64; WINDOW]; 3], l: usize) -> D::Angular {
-    let mut xyz = [0.0; 3];
-    for r in 0..ang_rows::<D>() {
-        xyz[ang_row::<D>(r)] = rows[r][l];
+    if D::DIM == 2 {
+        D::ang_from_xyz([0.0, 0.0, rows[0][l]])
+    } else {
+        D::ang_from_xyz([rows[0][l], rows[1][l], rows[2][l]])
     }
-    D::ang_from_xyz(xyz)
 }
 
-/// Store an angular vector in lane `l` of its rows.
+/// Store an angular vector in lane `l` of its rows (see [`ang_lane`]).
 #[inline(always)]
 pub(super) fn set_ang_lane<D: Dim>(rows: &mut [[f64; WINDOW]; 3], l: usize, w: D::Angular) {
     let xyz = D::ang_to_xyz(w);
-    for r in 0..ang_rows::<D>() {
-        rows[r][l] = xyz[ang_row::<D>(r)];
+    if D::DIM == 2 {
+        rows[0][l] = xyz[2];
+    } else {
+        rows[0][l] = xyz[0];
+        rows[1][l] = xyz[1];
+        rows[2][l] = xyz[2];
     }
 }
 
@@ -115,12 +138,11 @@ pub(super) fn window_contacts<S: ContactStyle, D: Dim>(
     for l in 0..nv {
         // Built whole from the rows (no per-axis indexing, whose bounds checks would keep the
         // loop from being vectorised).
-        let row = |r: &[[f64; WINDOW]; 3]| D::from_xyz([r[0][l], r[1][l], r[2][l]]);
         let (n, spring, vi, vj) = (
-            row(&lanes.n),
-            row(&lanes.ft),
-            row(&lanes.vi),
-            row(&lanes.vj),
+            lane::<D>(&lanes.n, l),
+            lane::<D>(&lanes.ft, l),
+            lane::<D>(&lanes.vi, l),
+            lane::<D>(&lanes.vj, l),
         );
         let (wi, wj) = (ang_lane::<D>(&lanes.wi, l), ang_lane::<D>(&lanes.wj, l));
         let (ri, rj) = (lanes.ri[l], lanes.rj[l]);
@@ -133,11 +155,12 @@ pub(super) fn window_contacts<S: ContactStyle, D: Dim>(
         };
         let out = contact_force::<S, D, true>(c, n, lanes.delta[l], vrel, c.mu, coeffs, spring);
         lanes.fn_[l] = out.fn_;
-        let (sp, fo) = (D::to_xyz(out.ft_spring), D::to_xyz(out.force_i));
-        for a in 0..D::DIM {
-            lanes.spring[a][l] = sp[a];
-            lanes.force[a][l] = fo[a];
-        }
+        set_lane::<D>(&mut lanes.spring, l, out.ft_spring);
+        set_lane::<D>(&mut lanes.force, l, out.force_i);
         set_ang_lane::<D>(&mut lanes.cross, l, out.cross);
+        // The products and the clamp pass 3 of the baseline copy computes per pair.
+        set_ang_lane::<D>(&mut lanes.ti, l, out.cross * ri);
+        set_ang_lane::<D>(&mut lanes.tj, l, out.cross * rj);
+        lanes.fpos[l] = out.fn_.max(0.0);
     }
 }

@@ -30,6 +30,7 @@ mod forces;
 mod integrate;
 mod kernel;
 mod lanes;
+mod near;
 mod rebuild;
 mod servo;
 mod shares;
