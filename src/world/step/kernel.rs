@@ -19,8 +19,11 @@
 //! Each lane runs the operations [`pair_force_a`] runs for one pair, in the same order, so the
 //! results are the same bits. On a CPU with AVX2 the kernel runs as a copy compiled for it
 //! ([`block_pairs_avx2`], chosen at run time), four pairs per instruction: IEEE arithmetic
-//! lane by lane, no fused multiply–add, so again the same bits. That copy also rotates the
-//! springs in pass 2 and computes every listed pair's force in lanes
+//! lane by lane, no fused multiply–add, so again the same bits. That copy also tests four
+//! pairs per vector in pass 1 and packs the listed ones to the front
+//! ([`near_quads`](super::near::near_quads)), gathers their grains' values four lanes per
+//! vector in pass 2 ([`gather_quads`](super::near::gather_quads)), rotates the springs in pass
+//! 2 and computes every listed pair's force, torques and max(F_n, 0) in lanes
 //! ([`window_contacts`](super::lanes::window_contacts), pass 2b: relative velocity, dashpots,
 //! Coulomb cap as a select), so that pass 3 only adds the results.
 //!
@@ -320,6 +323,8 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
 #[inline(always)]
 // `!(delta > 0.0)` is meant: it is true for NaN, which `delta <= 0.0` is not.
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
+// The lane index reads `near` and several lanes' arrays at once.
+#[allow(clippy::needless_range_loop)]
 fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
     c: &LawConsts<S>,
     sh: &Shared<'_, D>,

@@ -75,6 +75,8 @@ pub(super) fn near_pairs<D: Dim>(
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
+// The axis loop indexes the offsets and the lanes' rows by the same axis.
+#[allow(clippy::needless_range_loop)]
 pub(super) unsafe fn near_quads<D: Dim>(
     sh: &Shared<'_, D>,
     p0: usize,
@@ -243,11 +245,11 @@ const fn pack_table() -> [[i32; 8]; 16] {
     let mut t = [[0, 1, 0, 1, 0, 1, 0, 1]; 16];
     let mut mask = 0;
     while mask < 16 {
-        let (mut out, mut lane) = (0, 0);
+        let (mut out, mut lane): (usize, i32) = (0, 0);
         while lane < 4 {
             if mask & (1 << lane) != 0 {
-                t[mask][2 * out] = 2 * lane as i32;
-                t[mask][2 * out + 1] = 2 * lane as i32 + 1;
+                t[mask][2 * out] = 2 * lane;
+                t[mask][2 * out + 1] = 2 * lane + 1;
                 out += 1;
             }
             lane += 1;
