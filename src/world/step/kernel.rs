@@ -151,7 +151,7 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
     let mut k0 = 0;
     // Filled anew by every window (only the first `nt` entries are read); set up once here,
     // so that no window pays for clearing them.
-    let mut lanes = Lanes::EMPTY;
+    let mut lanes = Lanes::default();
     let mut near = [0usize; WINDOW];
     while k0 < np {
         let m = WINDOW.min(np - k0);

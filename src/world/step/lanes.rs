@@ -8,7 +8,7 @@ use crate::physics::{ContactStyle, LawConsts, PairCoeffs, contact_force};
 /// A window's listed pairs, one lane each: what pass 1 found (j − i and the radii), what pass
 /// 2 gathers (masses, the contact radius of the last step and, for the AVX2 copy, the grains'
 /// velocities) and what passes 2 and 2b compute.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 pub(super) struct Lanes {
     /// The pair's grains i and j (pass 1), read again by passes 2 and 3.
     pub(super) gi: [u32; WINDOW],
@@ -46,39 +46,6 @@ pub(super) struct Lanes {
     pub(super) ti: [[f64; WINDOW]; 3],
     pub(super) tj: [[f64; WINDOW]; 3],
     pub(super) fpos: [f64; WINDOW],
-}
-
-impl Lanes {
-    pub(super) const EMPTY: Self = Self {
-        gi: [0; WINDOW],
-        gj: [0; WINDOW],
-        dx: [[0.0; WINDOW]; 3],
-        ri: [0.0; WINDOW],
-        rj: [0.0; WINDOW],
-        mi: [0.0; WINDOW],
-        mj: [0.0; WINDOW],
-        a_old: [0.0; WINDOW],
-        ft: [[0.0; WINDOW]; 3],
-        n: [[0.0; WINDOW]; 3],
-        delta: [0.0; WINDOW],
-        a: [0.0; WINDOW],
-        kn: [0.0; WINDOW],
-        kt: [0.0; WINDOW],
-        cn: [0.0; WINDOW],
-        ct: [0.0; WINDOW],
-        scale: [0.0; WINDOW],
-        vi: [[0.0; WINDOW]; 3],
-        vj: [[0.0; WINDOW]; 3],
-        wi: [[0.0; WINDOW]; 3],
-        wj: [[0.0; WINDOW]; 3],
-        fn_: [0.0; WINDOW],
-        spring: [[0.0; WINDOW]; 3],
-        force: [[0.0; WINDOW]; 3],
-        cross: [[0.0; WINDOW]; 3],
-        ti: [[0.0; WINDOW]; 3],
-        tj: [[0.0; WINDOW]; 3],
-        fpos: [0.0; WINDOW],
-    };
 }
 
 /// Lane `l` of a vector's rows (the first two in 2D). Written out axis by axis, without a
