@@ -378,16 +378,19 @@ fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
 /// As [`state_after`], the steps taken by `World::steps` in chunks cycling through `chunks`,
 /// with the top wall a servo wall at 10 kPa when `servo`.
 fn state_in_chunks<D: Dim>(threads: usize, steps: usize, chunks: &[u64], servo: bool) -> Vec<u64> {
-    state_of::<D>(threads, steps, chunks, servo, true)
+    state_of::<D>(threads, steps, chunks, servo, true, false)
 }
 
-/// As [`state_in_chunks`], the contact kernel's AVX2 copy allowed (`wide`) or not.
+/// As [`state_in_chunks`], the AVX2 copies of the contact kernel and of the per-grain pass
+/// allowed (`wide`) or not; with `free_fall`, local damping on grains in contact only, and
+/// 4,999 grains instead of 5,000 (so that the AVX2 pass, four grains at a time, has a tail).
 fn state_of<D: Dim>(
     threads: usize,
     steps: usize,
     chunks: &[u64],
     servo: bool,
     wide: bool,
+    free_fall: bool,
 ) -> Vec<u64> {
     let dim = D::DIM as u8;
     let (size, law) = if dim == 2 {
@@ -398,8 +401,9 @@ fn state_of<D: Dim>(
             "{ style = \"hertz_mindlin\", shear_modulus = 2.9e9, poisson = 0.3 }",
         )
     };
+    let count = if free_fall { 4999 } else { 5000 };
     let text = format!(
-        "dim = {dim}\nseed = 9\n[grains]\nsource = \"generate\"\ncount = 5000\nr_min = 0.2e-3\nr_max = 0.3e-3\ninitial_scale = 1.0\n[material]\ndensity = 2650.0\nfriction = 0.5\nlaw = {law}\ndamping = {{ restitution = 0.5, local = 0.3 }}\n[box]\nsize = {size}\ngravity = 9.81\n[time]\nthreads = {threads}\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n"
+        "dim = {dim}\nseed = 9\n[grains]\nsource = \"generate\"\ncount = {count}\nr_min = 0.2e-3\nr_max = 0.3e-3\ninitial_scale = 1.0\n[material]\ndensity = 2650.0\nfriction = 0.5\nlaw = {law}\ndamping = {{ restitution = 0.5, local = 0.3 }}\n[box]\nsize = {size}\ngravity = 9.81\n[time]\nthreads = {threads}\n[protocol]\nkind = \"free_run\"\nduration = 1.0\n"
     );
     let s = Scene::from_str(&text, "t", PathBuf::new(), "t", &[]).expect("valid");
     let pool = rayon::ThreadPoolBuilder::new()
@@ -410,6 +414,7 @@ fn state_of<D: Dim>(
         let mut w = world::<D>(&s);
         w.parallel = threads > 1;
         w.wide_kernel = wide;
+        w.free_fall = free_fall;
         if servo {
             for wall in &mut w.walls {
                 if wall.axis == D::VERTICAL && wall.side == Side::Upper {
@@ -486,17 +491,31 @@ fn the_avx2_kernel_gives_the_bits_of_the_baseline_kernel() {
     if !psdem::world::wide_kernel_available() {
         eprintln!("this CPU has no AVX2: both runs use the baseline kernel");
     }
-    let a = state_of::<D2>(1, 1500, &[1], true, false);
-    let b = state_of::<D2>(1, 1500, &[1], true, true);
+    let a = state_of::<D2>(1, 1500, &[1], true, false, false);
+    let b = state_of::<D2>(1, 1500, &[1], true, true, false);
     assert!(
         a == b,
         "2D linear: the AVX2 kernel differs from the baseline"
     );
-    let a = state_of::<D3>(1, 600, &[1], true, false);
-    let b = state_of::<D3>(2, 600, &[1], true, true);
+    let a = state_of::<D3>(1, 600, &[1], true, false, false);
+    let b = state_of::<D3>(2, 600, &[1], true, true, false);
     assert!(
         a == b,
         "3D Hertz–Mindlin: the AVX2 kernel differs from the baseline"
+    );
+    // The per-grain pass's AVX2 copy with damping on grains in contact only, its fused pass
+    // (chunks of several steps) and a share whose grain count is not a multiple of four.
+    let a = state_of::<D2>(1, 1000, &[1, 7, 50], false, false, true);
+    let b = state_of::<D2>(2, 1000, &[1, 7, 50], false, true, true);
+    assert!(
+        a == b,
+        "2D, damping in contact only: the AVX2 passes differ from the baseline"
+    );
+    let a = state_of::<D3>(1, 400, &[1, 7, 50], false, false, true);
+    let b = state_of::<D3>(1, 400, &[1, 7, 50], false, true, true);
+    assert!(
+        a == b,
+        "3D, damping in contact only: the AVX2 passes differ from the baseline"
     );
 }
 

@@ -4,6 +4,8 @@
 use std::sync::Mutex;
 
 use super::super::{WallMode, World};
+#[cfg(target_arch = "x86_64")]
+use super::grain_quads;
 use super::shares::{on_each_thread, shares, size_of, split_mut, take_share};
 use crate::math::{Dim, VectorOps};
 
@@ -94,6 +96,7 @@ impl<D: Dim> World<D> {
             grav: self.gravity,
             tracked,
             free_fall: self.free_fall,
+            wide: self.wide_kernel && super::kernel::wide_kernel_available(),
         };
         let bounds = shares(size_of(&team), g.len(), pl.block);
         let parts: Vec<_> = split_mut(&mut g.force, &bounds)
@@ -171,6 +174,8 @@ struct PassConsts<D: Dim> {
     grav: D::Vector,
     tracked: bool,
     free_fall: bool,
+    /// Kicks and drift four grains at a time in the AVX2 copy (`grain_quads.rs`).
+    wide: bool,
 }
 
 /// One thread's share of the grain arrays the per-grain pass writes; `off` is its first grain.
@@ -266,27 +271,57 @@ fn grain_pass<D: Dim, const GATHER: bool, const KICK: bool, const DAMP: bool, co
         }
     };
     let mut acc = (0.0, 0.0);
-    for q in 0..n {
-        // Each grain's values in locals: one load and one store per array.
-        let (mut fq, mut tq) = (f[q], t[q]);
+    // The grains the AVX2 copy has done, four at a time (after every grain's gather).
+    let (mut done, mut gathered) = (0, false);
+    #[cfg(target_arch = "x86_64")]
+    if k.wide && (KICK || DRIFT) {
         if GATHER {
-            let (c0, c1) = (cs[q] as usize, cs[q + 1] as usize);
-            if c0 < c1 {
-                let mut sq = s[q];
-                for &p in &x.cp[c0..c1] {
-                    let p = p as usize;
-                    if x.pfn[p].is_nan() {
-                        continue;
-                    }
-                    fq -= x.pforce[p];
-                    tq += x.pcross[p] * radius[q];
-                    sq += x.pfn[p].max(0.0);
-                }
-                f[q] = fq;
-                t[q] = tq;
-                s[q] = sq;
+            for q in 0..n {
+                gather_one(q, cs, x, radius, f, t, s);
             }
+            gathered = true;
         }
+        let consts = grain_quads::Consts {
+            h,
+            dt,
+            damping: c,
+            grav: D::to_xyz(grav),
+            free_fall: k.free_fall,
+        };
+        let mut flat = grain_quads::Flat {
+            f: flat_mut(f),
+            t: flat_mut(t),
+            s: &mut *s,
+            x: flat_mut(pos),
+            v: flat_mut(v),
+            w: flat_mut(w),
+            im,
+            ii,
+            mass,
+            radius,
+            bp: if tracked { flat(&g.bp[..n]) } else { &[] },
+            br: if tracked { &g.br[..n] } else { &[] },
+        };
+        let (vd, ad) = (D::DIM, std::mem::size_of::<D::Angular>() / 8);
+        // SAFETY: `wide` only where the CPU has AVX2 (`World::wide_kernel`); the flat arrays
+        // hold the share's n grains (`grain_quads` checks their lengths).
+        (done, acc) = unsafe {
+            match (vd, ad) {
+                (2, 1) => grain_quads::grain_quads::<2, 1, KICK, DAMP, DRIFT>(
+                    &mut flat, &consts, n, tracked,
+                ),
+                _ => grain_quads::grain_quads::<3, 3, KICK, DAMP, DRIFT>(
+                    &mut flat, &consts, n, tracked,
+                ),
+            }
+        };
+    }
+    for q in done..n {
+        if GATHER && !gathered {
+            gather_one(q, cs, x, radius, f, t, s);
+        }
+        // Each grain's values in locals: one load and one store per array.
+        let (fq, tq) = (f[q], t[q]);
         let (mut vq, mut wq) = (v[q], w[q]);
         let touching = !k.free_fall || s[q] > 0.0;
         if KICK {
@@ -309,4 +344,53 @@ fn grain_pass<D: Dim, const GATHER: bool, const KICK: bool, const DAMP: bool, co
         }
     }
     acc
+}
+
+/// Add grain q's cross-block pairs (in pair order) to its force, torque and ΣF_N: −F for the
+/// pair's later grain, its torque arm's share n × F_t · Rq, and max(F_n, 0). A pair apart
+/// (normal force NaN) adds nothing.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_one<D: Dim>(
+    q: usize,
+    cs: &[u32],
+    x: &CrossPairs<'_, D>,
+    radius: &[f64],
+    f: &mut [D::Vector],
+    t: &mut [D::Angular],
+    s: &mut [f64],
+) {
+    let (c0, c1) = (cs[q] as usize, cs[q + 1] as usize);
+    if c0 < c1 {
+        let (mut fq, mut tq, mut sq) = (f[q], t[q], s[q]);
+        for &p in &x.cp[c0..c1] {
+            let p = p as usize;
+            if x.pfn[p].is_nan() {
+                continue;
+            }
+            fq -= x.pforce[p];
+            tq += x.pcross[p] * radius[q];
+            sq += x.pfn[p].max(0.0);
+        }
+        f[q] = fq;
+        t[q] = tq;
+        s[q] = sq;
+    }
+}
+
+/// An array of vectors (DVec2, DVec3 or f64: `repr(C)` rows of f64, no padding) as its f64.
+#[cfg(target_arch = "x86_64")]
+fn flat<V: VectorOps>(a: &[V]) -> &[f64] {
+    const { assert!(std::mem::size_of::<V>().is_multiple_of(8) && std::mem::align_of::<V>() == 8) };
+    // SAFETY: V is made of f64 only (size a multiple of 8, alignment 8, no padding: checked
+    // above and by the types' definitions), so the memory is len × size/8 valid f64.
+    unsafe { std::slice::from_raw_parts(a.as_ptr().cast(), std::mem::size_of_val(a) / 8) }
+}
+
+/// [`flat`] for a mutable array.
+#[cfg(target_arch = "x86_64")]
+fn flat_mut<V: VectorOps>(a: &mut [V]) -> &mut [f64] {
+    const { assert!(std::mem::size_of::<V>().is_multiple_of(8) && std::mem::align_of::<V>() == 8) };
+    // SAFETY: as in `flat`; the borrow of `a` is moved into the result.
+    unsafe { std::slice::from_raw_parts_mut(a.as_mut_ptr().cast(), std::mem::size_of_val(a) / 8) }
 }

@@ -27,6 +27,7 @@
 //! so the unbalanced-force ratio measures true equilibrium.
 
 mod forces;
+mod grain_quads;
 mod integrate;
 mod kernel;
 mod lanes;

@@ -110,21 +110,12 @@ pub(super) unsafe fn near_quads<D: Dim>(
             let p = p0 + k;
             let ix = [0, 1, 2, 3].map(|t| *pi.get_unchecked(p + t) as usize);
             let jx = [0, 1, 2, 3].map(|t| *pj.get_unchecked(p + t) as usize);
-            // Four scalar loads into one vector (a hardware gather is slower on some CPUs).
-            let g4 = |base: *const f64, x: [usize; 4], stride: usize, a: usize| {
-                _mm256_setr_pd(
-                    *base.add(x[0] * stride + a),
-                    *base.add(x[1] * stride + a),
-                    *base.add(x[2] * stride + a),
-                    *base.add(x[3] * stride + a),
-                )
-            };
-            let ri = g4(rad, ix, 1, 0);
-            let rj = g4(rad, jx, 1, 0);
+            let ri = load4(rad, ix, 1, 0);
+            let rj = load4(rad, jx, 1, 0);
             let mut dx = [_mm256_setzero_pd(); 3];
             for (a, d) in dx.iter_mut().enumerate().take(D::DIM) {
-                let xi = g4(pos, ix, D::DIM, a);
-                let xj = g4(pos, jx, D::DIM, a);
+                let xi = load4(pos, ix, D::DIM, a);
+                let xj = load4(pos, jx, D::DIM, a);
                 *d = _mm256_sub_pd(xj, xi);
             }
             // |dx|² summed x, y, z in that order, as `length_squared` does.
@@ -142,7 +133,7 @@ pub(super) unsafe fn near_quads<D: Dim>(
             let at = nt % WINDOW;
             for a in 0..D::DIM {
                 _mm256_storeu_pd(lanes.dx[a].as_mut_ptr().add(at), pack(dx[a]));
-                let fa = g4(ft.add(k * D::DIM + a), [0, 1, 2, 3], D::DIM, 0);
+                let fa = load4(ft.add(k * D::DIM + a), [0, 1, 2, 3], D::DIM, 0);
                 _mm256_storeu_pd(lanes.ft[a].as_mut_ptr().add(at), pack(fa));
             }
             _mm256_storeu_pd(lanes.ri.as_mut_ptr().add(at), pack(ri));
@@ -196,14 +187,6 @@ pub(super) unsafe fn gather_quads<S: ContactStyle, D: Dim>(
             view.vel.as_ptr().cast::<f64>(),
             view.omega.as_ptr().cast::<f64>(),
         );
-        let g4 = |base: *const f64, x: [usize; 4], stride: usize, a: usize| {
-            _mm256_setr_pd(
-                *base.add(x[0] * stride + a),
-                *base.add(x[1] * stride + a),
-                *base.add(x[2] * stride + a),
-                *base.add(x[3] * stride + a),
-            )
-        };
         for l in (0..nv).step_by(4) {
             let ks = [0, 1, 2, 3].map(|t| *near.get_unchecked(l + t));
             let gi = ks.map(|k| *sh.pi.get_unchecked(p0 + k));
@@ -213,20 +196,20 @@ pub(super) unsafe fn gather_quads<S: ContactStyle, D: Dim>(
             let (ix, jx) = (gi.map(|i| i as usize), gj.map(|j| j as usize));
             if c.needs_mass {
                 let mass = view.mass.as_ptr();
-                _mm256_storeu_pd(lanes.mi.as_mut_ptr().add(l), g4(mass, ix, 1, 0));
-                _mm256_storeu_pd(lanes.mj.as_mut_ptr().add(l), g4(mass, jx, 1, 0));
+                _mm256_storeu_pd(lanes.mi.as_mut_ptr().add(l), load4(mass, ix, 1, 0));
+                _mm256_storeu_pd(lanes.mj.as_mut_ptr().add(l), load4(mass, jx, 1, 0));
             }
             if S::KEEPS_CONTACT_RADIUS {
-                let a = g4(task.pa.as_ptr(), ks, 1, 0);
+                let a = load4(task.pa.as_ptr(), ks, 1, 0);
                 _mm256_storeu_pd(lanes.a_old.as_mut_ptr().add(l), a);
             }
             for a in 0..D::DIM {
-                _mm256_storeu_pd(lanes.vi[a].as_mut_ptr().add(l), g4(vel, ix, D::DIM, a));
-                _mm256_storeu_pd(lanes.vj[a].as_mut_ptr().add(l), g4(vel, jx, D::DIM, a));
+                _mm256_storeu_pd(lanes.vi[a].as_mut_ptr().add(l), load4(vel, ix, D::DIM, a));
+                _mm256_storeu_pd(lanes.vj[a].as_mut_ptr().add(l), load4(vel, jx, D::DIM, a));
             }
             for r in 0..ws {
-                _mm256_storeu_pd(lanes.wi[r].as_mut_ptr().add(l), g4(omega, ix, ws, r));
-                _mm256_storeu_pd(lanes.wj[r].as_mut_ptr().add(l), g4(omega, jx, ws, r));
+                _mm256_storeu_pd(lanes.wi[r].as_mut_ptr().add(l), load4(omega, ix, ws, r));
+                _mm256_storeu_pd(lanes.wj[r].as_mut_ptr().add(l), load4(omega, jx, ws, r));
             }
         }
     }
@@ -257,4 +240,28 @@ const fn pack_table() -> [[i32; 8]; 16] {
         mask += 1;
     }
     t
+}
+
+/// Four f64 into one vector, lane t from `base[x[t] × stride + a]` (four scalar loads: on the
+/// Zen 3 machine of the benchmarks the hardware gather is slower).
+///
+/// # Safety
+/// AVX2 (the callers are inlined into the AVX2 copy), and each of the four reads in bounds.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn load4(
+    base: *const f64,
+    x: [usize; 4],
+    stride: usize,
+    a: usize,
+) -> std::arch::x86_64::__m256d {
+    // SAFETY: the caller's.
+    unsafe {
+        std::arch::x86_64::_mm256_setr_pd(
+            *base.add(x[0] * stride + a),
+            *base.add(x[1] * stride + a),
+            *base.add(x[2] * stride + a),
+            *base.add(x[3] * stride + a),
+        )
+    }
 }
