@@ -245,6 +245,7 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
     } else {
         nt
     };
+    let mut any_rescaled = false;
     for l in 0..nv {
         let mut d2 = lanes.dx[0][l] * lanes.dx[0][l];
         for a in 1..D::DIM {
@@ -302,17 +303,37 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
             r[ax] = sp[ax] - n(ax) * along;
         }
         let new2 = old2 - along * along;
-        let mut len2 = r[0] * r[0];
-        for ax in 1..D::DIM {
-            len2 += r[ax] * r[ax];
-        }
-        let restore = (old2 / len2).sqrt();
         let turned = along != 0.0;
+        // Implies `turned` (along² > 0). Rare: a frame that turned by more than ~10⁻⁶ rad in
+        // one step (in the benchmark packings, one touching pair in 10⁴).
         let rescaled = new2 > 0.0 && along * along > 1e-12 * old2;
         for ax in 0..D::DIM {
-            let rotated = if rescaled { r[ax] * restore } else { r[ax] };
-            lanes.ft[ax][l] = if turned { rotated } else { sp[ax] };
+            lanes.ft[ax][l] = if turned { r[ax] } else { sp[ax] };
         }
+        lanes.old2[l] = if rescaled { old2 } else { f64::NAN };
+        any_rescaled |= rescaled;
+    }
+    // The magnitude restored where it is measurable, r √(|s|² / |r|²) (`rotate_spring`), after
+    // the loop: its square root and division are spent only in a window that needs them.
+    if WIDE && any_rescaled {
+        rescale_springs::<D>(lanes, nv);
+    }
+}
+
+/// Pass 2's rare step: each lane whose `old2` is set (not NaN) gets its rotated spring r (in
+/// `ft`) scaled back to the stored spring's magnitude, r √(|s|² / |r|²), with `rotate_spring`'s
+/// operations (|r|² summed x, y, z).
+#[cold]
+#[inline(never)]
+fn rescale_springs<D: Dim>(lanes: &mut Lanes, nv: usize) {
+    for l in 0..nv {
+        let old2 = lanes.old2[l];
+        if old2.is_nan() {
+            continue;
+        }
+        let r = lane::<D>(&lanes.ft, l);
+        let restore = (old2 / r.length_squared()).sqrt();
+        set_lane::<D>(&mut lanes.ft, l, r * restore);
     }
 }
 

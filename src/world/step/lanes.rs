@@ -31,6 +31,9 @@ pub(super) struct Lanes {
     pub(super) cn: [f64; WINDOW],
     pub(super) ct: [f64; WINDOW],
     pub(super) scale: [f64; WINDOW],
+    /// The stored spring's |s|² where pass 2 must restore the rotated spring's magnitude,
+    /// NaN elsewhere (the AVX2 copy).
+    pub(super) old2: [f64; WINDOW],
     /// The AVX2 copy's pass 2b (see [`window_contacts`]): the grains' velocities and angular
     /// velocities (by [`ang_lane`]), and the contact's normal force, new spring, force on i and
     /// n × F_t; and what pass 3 adds to the grains: the torques (n × F_t) Rᵢ and (n × F_t) Rⱼ
