@@ -246,6 +246,9 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
         nt
     };
     let mut any_rescaled = false;
+    // First the distance, overlap and contact radius of every lane, in a loop of their own:
+    // each lane's chain of two square roots is long, and a short loop lets the CPU run the
+    // chains of all the window's lanes at once.
     for l in 0..nv {
         let mut d2 = lanes.dx[0][l] * lanes.dx[0][l];
         for a in 1..D::DIM {
@@ -256,7 +259,12 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
         let rs = ri + rj;
         // Coincident centres have no normal: treated as apart (NaN fails `delta > 0`).
         let delta = if d > 0.0 { rs - d } else { f64::NAN };
-        let a = S::contact_radius(ri * rj / rs, delta);
+        lanes.dist[l] = d;
+        lanes.delta[l] = delta;
+        lanes.a[l] = S::contact_radius(ri * rj / rs, delta);
+    }
+    for l in 0..nv {
+        let (d, a) = (lanes.dist[l], lanes.a[l]);
         let inv = 1.0 / d;
         for ax in 0..D::DIM {
             lanes.n[ax][l] = lanes.dx[ax][l] * inv;
@@ -267,8 +275,6 @@ fn window_geometry<S: ContactStyle, D: Dim, const WIDE: bool>(
             0.0
         };
         let k = pair_coeffs(c, a, mstar, false);
-        lanes.delta[l] = delta;
-        lanes.a[l] = a;
         lanes.kn[l] = k.kn;
         lanes.kt[l] = k.kt;
         lanes.cn[l] = k.cn;

@@ -24,6 +24,8 @@ pub(super) struct Lanes {
     pub(super) ft: [[f64; WINDOW]; 3],
     /// The unit normal, by axis.
     pub(super) n: [[f64; WINDOW]; 3],
+    /// |x_j − x_i|.
+    pub(super) dist: [f64; WINDOW],
     pub(super) delta: [f64; WINDOW],
     pub(super) a: [f64; WINDOW],
     pub(super) kn: [f64; WINDOW],
