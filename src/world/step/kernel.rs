@@ -25,7 +25,11 @@
 //! vector in pass 2 ([`gather_quads`](super::near::gather_quads)), rotates the springs in pass
 //! 2 and computes every listed pair's force, torques and max(F_n, 0) in lanes
 //! ([`window_contacts`](super::lanes::window_contacts), pass 2b: relative velocity, dashpots,
-//! Coulomb cap as a select), so that pass 3 only adds the results.
+//! Coulomb cap as a select), so that pass 3 only adds the results. Pass 2 computes every lane's
+//! distance and contact radius in a loop of its own (their chain of two square roots is long;
+//! in a short loop the CPU runs the window's chains at once), and restores a rotated spring's
+//! magnitude after its loop, only in a window with a lane that needs it (rare: a square root
+//! and a division spared per pair).
 //!
 //! A law that [keeps the contact radius](ContactStyle::KEEPS_CONTACT_RADIUS) (Hertz–Mindlin, for
 //! its tangential rescale) reads each listed pair's radius of the last step in pass 2 and

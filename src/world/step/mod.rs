@@ -17,7 +17,8 @@
 //!
 //! [`World::steps`] calls them in this order, each timed into its own counter of
 //! [`StageTimes`]. It runs stage 5 of one step and stage 1 of the next as one pass over the
-//! grains (same numbers, one pass fewer).
+//! grains (same numbers, one pass fewer); on a CPU with AVX2 that pass's kicks and drift run
+//! four grains per vector (`grain_quads.rs`).
 //!
 //! With several threads, the grains are cut into one share of whole blocks per thread
 //! (`shares.rs`) and each stage runs the shares in parallel; which thread computes a block never
