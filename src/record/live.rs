@@ -25,8 +25,13 @@ pub const DEFAULT_CONNECT_URL: &str = rerun::DEFAULT_CONNECT_URL;
 /// Rerun's default gRPC port (what `--serve` listens on unless told otherwise).
 pub const DEFAULT_SERVE_PORT: u16 = rerun::DEFAULT_SERVER_PORT;
 
-/// How long the look for a listening viewer may take.
+/// How long one attempt of the look for a listening viewer may take.
 const PROBE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Attempts of the probe, and the pause between two (a refused connection fails at once, so
+/// with nothing listening the probe costs about (tries − 1) × gap).
+const PROBE_TRIES: usize = 3;
+const PROBE_GAP: Duration = Duration::from_millis(250);
 
 /// Where a run's recording is streamed besides its file.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -90,11 +95,26 @@ fn connect(url: &str) -> Result<LiveSink, String> {
     })
 }
 
-/// Whether something accepts TCP connections at `addr` (`host:port`).
+/// Whether something accepts TCP connections at `addr` (`host:port`): up to [`PROBE_TRIES`]
+/// attempts, [`PROBE_GAP`] apart, so that a viewer still starting up, or a loaded machine that
+/// drops one attempt, is not taken for no viewer at all.
 fn listening(addr: &str) -> bool {
-    addr.to_socket_addrs()
-        .map(|mut addrs| addrs.any(|a| TcpStream::connect_timeout(&a, PROBE_TIMEOUT).is_ok()))
-        .unwrap_or(false)
+    let Ok(addrs) = addr.to_socket_addrs() else {
+        return false;
+    };
+    let addrs: Vec<_> = addrs.collect();
+    for attempt in 0..PROBE_TRIES {
+        if attempt > 0 {
+            std::thread::sleep(PROBE_GAP);
+        }
+        if addrs
+            .iter()
+            .any(|a| TcpStream::connect_timeout(a, PROBE_TIMEOUT).is_ok())
+        {
+            return true;
+        }
+    }
+    false
 }
 
 fn serve(port: u16) -> Result<LiveSink, String> {
