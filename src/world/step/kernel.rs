@@ -25,7 +25,11 @@
 //! vector in pass 2 ([`gather_quads`](super::near::gather_quads)), rotates the springs in pass
 //! 2 and computes every listed pair's force, torques and max(F_n, 0) in lanes
 //! ([`window_contacts`](super::lanes::window_contacts), pass 2b: relative velocity, dashpots,
-//! Coulomb cap as a select), so that pass 3 only adds the results. Pass 2 computes every lane's
+//! Coulomb cap as a select), transposes what each pair adds to its two grains into four-f64
+//! records (pass 2c, [`window_records`]), and pass 3 adds those to the block's grains, held as
+//! such records while its pairs run ([`Records`]): one vector addition a grain (two in 3D)
+//! where the baseline copy makes seven scalar ones, each component's additions in the same
+//! order. Pass 2 computes every lane's
 //! distance and contact radius in a loop of its own (their chain of two square roots is long;
 //! in a short loop the CPU runs the window's chains at once), and restores a rotated spring's
 //! magnitude after its loop, only in a window with a lane that needs it (rare: a square root
@@ -41,6 +45,9 @@ use super::lanes::{Lanes, ang_lane, lane, set_ang_lane, set_lane, window_contact
 use super::near::near_pairs;
 #[cfg(target_arch = "x86_64")]
 use super::near::{gather_quads, near_quads};
+#[cfg(target_arch = "x86_64")]
+use super::records::window_records;
+use super::records::{RECORDS, Records, add_record};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{
     ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_a,
@@ -152,6 +159,30 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
         [task.fn_.len(), task.pf.len(), task.pc.len(), task.pa.len()] == [np; 4],
         "pair state arrays of unequal lengths (a bug: please report it)"
     );
+    if WIDE {
+        // The block's grains' sums as four-f64 records for the AVX2 pass 3 (see `Records`),
+        // in a buffer kept by the thread. (Taken out rather than borrowed in a closure: a
+        // closure would not be compiled for AVX2 with the copy that calls it.)
+        let mut buf = RECORDS.take();
+        let mut acc = Records::load(&mut buf, task);
+        windows::<S, D, WIDE>(c, sh, p0, np, &mut acc, task);
+        acc.store(task);
+        RECORDS.set(buf);
+    } else {
+        windows::<S, D, WIDE>(c, sh, p0, np, &mut Records { rec: &mut [] }, task);
+    }
+}
+
+/// The block's pairs, window by window: passes 1 to 3.
+#[inline(always)]
+fn windows<S: ContactStyle, D: Dim, const WIDE: bool>(
+    c: &LawConsts<S>,
+    sh: &Shared<'_, D>,
+    p0: usize,
+    np: usize,
+    acc: &mut Records<'_>,
+    task: &mut BlockTask<'_, D>,
+) {
     let mut k0 = 0;
     // Filled anew by every window (only the first `nt` entries are read); set up once here,
     // so that no window pays for clearing them.
@@ -174,8 +205,13 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
         window_geometry::<S, D, WIDE>(c, sh, p0, &near, nt, &mut lanes, task);
         if WIDE {
             window_contacts::<S, D>(c, nt, &mut lanes);
+            // SAFETY: WIDE only in the AVX2 copy.
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                window_records::<D>(nt, &mut lanes)
+            };
         }
-        window_forces::<S, D, WIDE>(c, sh, &near, &lanes, nt, task);
+        window_forces::<S, D, WIDE>(c, sh, &near, &lanes, nt, acc, task);
         k0 += m;
     }
 }
@@ -362,6 +398,7 @@ fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
     near: &[usize; WINDOW],
     lanes: &Lanes,
     nt: usize,
+    acc: &mut Records<'_>,
     task: &mut BlockTask<'_, D>,
 ) {
     let view = &sh.view;
@@ -426,6 +463,26 @@ fn window_forces<S: ContactStyle, D: Dim, const WIDE: bool>(
                 *pa_b.get_unchecked_mut(k) = lanes.a[t];
             }
             let li = i - base;
+            if WIDE {
+                let per = Records::per::<D>();
+                add_record(acc, per * li, &lanes.rec[0][t]);
+                if D::DIM == 3 {
+                    add_record(acc, per * li + 1, &lanes.rec[2][t]);
+                }
+                if j < end {
+                    let lj = j - base;
+                    add_record(acc, per * lj, &lanes.rec[1][t]);
+                    if D::DIM == 3 {
+                        add_record(acc, per * lj + 1, &lanes.rec[3][t]);
+                    }
+                } else {
+                    *pf_b.get_unchecked_mut(k) = force_i;
+                    *pc_b.get_unchecked_mut(k) = cross;
+                }
+                *ft_b.get_unchecked_mut(k) = spring;
+                *fn_b.get_unchecked_mut(k) = fn_;
+                continue;
+            }
             *f_b.get_unchecked_mut(li) += force_i;
             *t_b.get_unchecked_mut(li) += ti;
             *s_b.get_unchecked_mut(li) += fpos;

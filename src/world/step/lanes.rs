@@ -2,6 +2,7 @@
 //! pair), and pass 2b of the AVX2 copy, which computes every lane's contact force at once.
 
 use super::kernel::WINDOW;
+use super::records::Rec;
 use crate::math::Dim;
 use crate::physics::{ContactStyle, LawConsts, PairCoeffs, contact_force};
 
@@ -51,6 +52,11 @@ pub(super) struct Lanes {
     pub(super) ti: [[f64; WINDOW]; 3],
     pub(super) tj: [[f64; WINDOW]; 3],
     pub(super) fpos: [f64; WINDOW],
+    /// The AVX2 copy's additions of each lane to its grains, as four-f64 records (see
+    /// [`window_records`](super::records::window_records)): `rec[0]` to grain i and `rec[1]` to
+    /// grain j, in 3D (F, max(F_n, 0)) on i and (−F, max(F_n, 0)) on j, in 2D the same with the
+    /// torque as fourth; in 3D `rec[2]` and `rec[3]` the torques on i and j (a zero fourth).
+    pub(super) rec: [[Rec; WINDOW]; 4],
 }
 
 /// Lane `l` of a vector's rows (the first two in 2D). Written out axis by axis, without a

@@ -34,6 +34,7 @@ mod kernel;
 mod lanes;
 mod near;
 mod rebuild;
+mod records;
 mod servo;
 mod shares;
 
