@@ -28,8 +28,8 @@
 //! Coulomb cap as a select), transposes what each pair adds to its two grains into four-f64
 //! records (pass 2c, [`window_records`]), and pass 3 adds those to the block's grains, held as
 //! such records while its pairs run ([`Records`]): one vector addition a grain (two in 3D)
-//! where the baseline copy makes seven scalar ones, each component's additions in the same
-//! order. Pass 2 computes every lane's
+//! where the baseline copy makes seven scalar ones (four in 2D), each component's additions in
+//! the same order. Pass 2 computes every lane's
 //! distance and contact radius in a loop of its own (their chain of two square roots is long;
 //! in a short loop the CPU runs the window's chains at once), and restores a rotated spring's
 //! magnitude after its loop, only in a window with a lane that needs it (rare: a square root

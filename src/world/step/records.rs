@@ -2,7 +2,7 @@
 //! lanes of pass 2b into one four-f64 record per lane and grain (pass 2c, [`window_records`]),
 //! and the block's grains' force, torque and ΣF_N held as such records while its pairs are
 //! added ([`Records`]), so that pass 3 adds a pair to a grain with one vector addition (two in
-//! 3D) instead of seven scalar ones.
+//! 3D) instead of seven scalar ones (four in 2D).
 
 use super::kernel::{BlockTask, WINDOW};
 use super::lanes::Lanes;
@@ -89,10 +89,11 @@ thread_local! {
 }
 
 /// A block's grains' force, torque and ΣF_N as four-f64 records, for the AVX2 copy's pass 3,
-/// which adds a pair's contribution to a grain with one or two vector additions instead of
-/// seven scalar ones: in 3D (F, ΣF_N) and (torque, 0), two records a grain, in 2D (F, ΣF_N,
-/// torque), one. Loaded from the block's arrays before its pairs and stored back after them
-/// (before the walls), with each component's additions in the same order: the same bits.
+/// which adds a pair's contribution to a grain with one vector addition (two in 3D) instead
+/// of seven scalar ones (four in 2D): in 3D (F, ΣF_N) and (torque, 0), two records a grain, in
+/// 2D (F, ΣF_N, torque), one. Loaded from the block's arrays before its pairs and stored back
+/// after them (before the walls), with each component's additions in the same order: the same
+/// bits.
 pub(super) struct Records<'b> {
     pub(super) rec: &'b mut [Rec],
 }
