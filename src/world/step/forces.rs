@@ -10,10 +10,9 @@ use std::sync::Mutex;
 use super::super::{Grains, PairList, Team, Wall, World};
 #[cfg(target_arch = "x86_64")]
 use super::kernel::block_pairs_avx2;
-use super::kernel::{
-    BlockTask, KernelView, Shared, WallSum, block_pairs, block_walls, wide_kernel_available,
-};
+use super::kernel::{BlockTask, KernelView, Shared, block_pairs, wide_kernel_available};
 use super::shares::{on_each_thread, shares, split_mut, take_share};
+use super::wall_contacts::{WallSum, block_walls};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{ContactStyle, LawConsts, with_style};
 

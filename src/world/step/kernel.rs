@@ -1,6 +1,6 @@
 //! The contact kernel of stage 3, generic over the law's [`ContactStyle`] (monomorphised, so
 //! the loop carries no branch on the law): one block's grain–grain contacts, in windows of
-//! [`WINDOW`] pairs, and its grain–wall contacts.
+//! [`WINDOW`] pairs (its grain–wall contacts follow, in `wall_contacts.rs`).
 //!
 //! Pairs go in windows of [`WINDOW`], in three passes, none with a branch that depends on the
 //! data until the forces:
@@ -16,11 +16,11 @@
 //! 3. [`window_forces`]: the forces of those that touch (δ > 0, the exact test), added to the
 //!    grains in pair order, so the same additions in the same order as one pair at a time.
 //!
-//! Each lane runs the operations [`pair_force_a`] runs for one pair, in the same order, so the
-//! results are the same bits. On a CPU with AVX2 the kernel runs as a copy compiled for it
-//! ([`block_pairs_avx2`], chosen at run time), four pairs per instruction: IEEE arithmetic
-//! lane by lane, no fused multiply–add, so again the same bits. That copy also tests four
-//! pairs per vector in pass 1 and packs the listed ones to the front
+//! Each lane runs the operations [`pair_force_a`](crate::physics::pair_force_a) runs for one
+//! pair, in the same order, so the results are the same bits. On a CPU with AVX2 the kernel
+//! runs as a copy compiled for it ([`block_pairs_avx2`], chosen at run time), four pairs per
+//! instruction: IEEE arithmetic lane by lane, no fused multiply–add, so again the same bits.
+//! That copy also tests four pairs per vector in pass 1 and packs the listed ones to the front
 //! ([`near_quads`](super::near::near_quads)), gathers their grains' values four lanes per
 //! vector in pass 2 ([`gather_quads`](super::near::gather_quads)), rotates the springs in pass
 //! 2 and computes every listed pair's force, torques and max(F_n, 0) in lanes
@@ -50,8 +50,8 @@ use super::records::window_records;
 use super::records::{RECORDS, Records, add_record};
 use crate::math::{Dim, VectorOps};
 use crate::physics::{
-    ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_a,
-    pair_force_rotated, rotate_spring,
+    ContactStyle, LawConsts, PairCoeffs, PairInput, PairOutput, pair_coeffs, pair_force_rotated,
+    rotate_spring,
 };
 
 /// Pairs per window of the grain–grain kernel.
@@ -105,14 +105,6 @@ pub(super) struct BlockTask<'a, D: Dim> {
     pub(super) f: &'a mut [D::Vector],
     pub(super) t: &'a mut [D::Angular],
     pub(super) s: &'a mut [f64],
-}
-
-/// One block's contribution to a wall's force (N), stiffness (N/m) and contact count.
-#[derive(Clone, Copy, Debug, Default)]
-pub(super) struct WallSum {
-    pub(super) force: f64,
-    pub(super) stiffness: f64,
-    pub(super) contacts: usize,
 }
 
 /// Whether this CPU can run [`block_pairs_avx2`].
@@ -546,64 +538,4 @@ unsafe fn pair_contact<S: ContactStyle, D: Dim>(
         wall: false,
     };
     pair_force_rotated(c, &input, coeffs, spring)
-}
-
-/// The block's grain–wall contacts; returns each wall's force, stiffness and contact count
-/// summed over them (the blocks are combined in order afterwards).
-#[inline(always)]
-pub(super) fn block_walls<S: ContactStyle, D: Dim>(
-    c: &LawConsts<S>,
-    sh: &Shared<'_, D>,
-    task: &mut BlockTask<'_, D>,
-) -> Vec<WallSum> {
-    let (view, walls, wall_pairs) = (&sh.view, sh.walls, sh.wall_pairs);
-    let base = task.b * sh.bsz;
-    let wq0 = task.wq0;
-    let (wft_b, wa_b, wfn_b) = (&mut *task.wft, &mut *task.wa, &mut *task.wfn);
-    let (f_b, t_b, s_b) = (&mut *task.f, &mut *task.t, &mut *task.s);
-    let mut sums = vec![WallSum::default(); walls.len()];
-    for q in 0..wft_b.len() {
-        let (k, w) = wall_pairs[wq0 + q];
-        let (k, w) = (k as usize, w as usize);
-        let wall = &walls[w];
-        let r = view.radius[k];
-        let gap = wall.gap(D::get(view.pos[k], wall.axis), r);
-        if gap >= 0.0 || !wall.present() {
-            wft_b[q] = D::Vector::ZERO;
-            wfn_b[q] = 0.0;
-            continue;
-        }
-        let nrm = D::unit(wall.axis) * (-wall.side.inward());
-        let vwall = D::unit(wall.axis) * wall.velocity;
-        let vrel = vwall - (view.vel[k] + D::ang_cross(view.omega[k], nrm * r));
-        let a = S::contact_radius(r, -gap);
-        let a_old = if S::KEEPS_CONTACT_RADIUS {
-            std::mem::replace(&mut wa_b[q], a)
-        } else {
-            0.0
-        };
-        let input = PairInput::<D> {
-            n: nrm,
-            delta: -gap,
-            vrel,
-            rstar: r,
-            mstar: view.mass[k],
-            ft_old: wft_b[q],
-            a_old,
-            mu: wall.friction,
-            wall: true,
-        };
-        let out = pair_force_a(c, &input, a);
-        let li = k - base;
-        f_b[li] += out.force_i;
-        t_b[li] += out.cross * r;
-        s_b[li] += out.fn_.max(0.0);
-        wft_b[q] = out.ft_spring;
-        wfn_b[q] = out.fn_;
-        let sum = &mut sums[w];
-        sum.force += out.fn_.max(0.0);
-        sum.stiffness += out.kn;
-        sum.contacts += 1;
-    }
-    sums
 }

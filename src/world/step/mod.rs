@@ -37,6 +37,7 @@ mod rebuild;
 mod records;
 mod servo;
 mod shares;
+mod wall_contacts;
 
 pub use kernel::wide_kernel_available;
 
