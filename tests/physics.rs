@@ -370,7 +370,9 @@ fn energy_is_conserved_without_damping_or_friction() {
     }
 }
 
-/// State after `steps` steps of a dense, frictional, damped box on `threads` threads.
+/// State after `steps` steps of a dense, frictional, damped box on `threads` threads: every
+/// grain's position, velocity, angular velocity and last force, torque and ΣF_N, and the walls'
+/// positions, as bits.
 fn state_after<D: Dim>(threads: usize, steps: usize) -> Vec<u64> {
     state_in_chunks::<D>(threads, steps, &[1], false)
 }
@@ -441,6 +443,10 @@ fn state_of<D: Dim>(
             out.extend(D::to_xyz(g.pos[k]).map(f64::to_bits));
             out.extend(D::to_xyz(g.vel[k]).map(f64::to_bits));
             out.extend(D::ang_to_xyz(g.omega[k]).map(f64::to_bits));
+            // The last step's sums too: ΣF_N drives dissolution but moves no grain.
+            out.extend(D::to_xyz(g.force[k]).map(f64::to_bits));
+            out.extend(D::ang_to_xyz(g.torque[k]).map(f64::to_bits));
+            out.push(g.sum_fn[k].to_bits());
         }
         out.extend(w.walls.iter().map(|wall| wall.position.to_bits()));
         out

@@ -156,9 +156,11 @@ pub(super) fn block_pairs<S: ContactStyle, D: Dim, const WIDE: bool>(
         // in a buffer kept by the thread. (Taken out rather than borrowed in a closure: a
         // closure would not be compiled for AVX2 with the copy that calls it.)
         let mut buf = RECORDS.take();
-        let mut acc = Records::load(&mut buf, task);
+        // SAFETY: WIDE only in the AVX2 copy (`block_pairs_avx2`).
+        let mut acc = unsafe { Records::load(&mut buf, task) };
         windows::<S, D, WIDE>(c, sh, p0, np, &mut acc, task);
-        acc.store(task);
+        // SAFETY: as for `load`.
+        unsafe { acc.store(task) };
         RECORDS.set(buf);
     } else {
         windows::<S, D, WIDE>(c, sh, p0, np, &mut Records { rec: &mut [] }, task);

@@ -104,15 +104,33 @@ impl<'b> Records<'b> {
         if D::DIM == 2 { 1 } else { 2 }
     }
 
+    /// The block's grains' force, torque and ΣF_N as records, in a buffer grown to fit.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 (only the AVX2 copy calls it; it is inlined there).
     #[inline(always)]
-    pub(super) fn load<D: Dim>(buf: &'b mut Vec<Rec>, task: &BlockTask<'_, D>) -> Self {
+    pub(super) unsafe fn load<D: Dim>(buf: &'b mut Vec<Rec>, task: &BlockTask<'_, D>) -> Self {
         let (nb, per) = (task.f.len(), Self::per::<D>());
         if buf.len() < per * nb {
             buf.resize(per * nb, Rec::default());
         }
         let rec = &mut buf[..per * nb];
-        let grains = task.f.iter().zip(task.t.iter()).zip(task.s.iter());
-        for (r, ((&f, &t), &s)) in rec.chunks_exact_mut(per).zip(grains) {
+        // In 3D, four f64 loaded whole where they lie in a row (see `load_wide`); the rest one
+        // grain at a time.
+        let done = {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 (the caller's); `rec` was just sized to the block's grains.
+            unsafe {
+                load_wide::<D>(rec, task)
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            0
+        };
+        // (The rest sliced off rather than skipped: `skip` on the zip loses its fast path.)
+        let grains = (task.f[done..].iter())
+            .zip(task.t[done..].iter())
+            .zip(task.s[done..].iter());
+        for (r, ((&f, &t), &s)) in rec[per * done..].chunks_exact_mut(per).zip(grains) {
             let (f, t) = (D::to_xyz(f), D::ang_to_xyz(t));
             if D::DIM == 2 {
                 r[0] = Rec([f[0], f[1], s, t[2]]);
@@ -124,14 +142,26 @@ impl<'b> Records<'b> {
         Self { rec }
     }
 
+    /// The records back into the block's grains' force, torque and ΣF_N.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 (only the AVX2 copy calls it; it is inlined there).
     #[inline(always)]
-    pub(super) fn store<D: Dim>(&self, task: &mut BlockTask<'_, D>) {
-        let grains = task
-            .f
-            .iter_mut()
-            .zip(task.t.iter_mut())
-            .zip(task.s.iter_mut());
-        for (r, ((f, t), s)) in self.rec.chunks_exact(Self::per::<D>()).zip(grains) {
+    pub(super) unsafe fn store<D: Dim>(&self, task: &mut BlockTask<'_, D>) {
+        let done = {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 (the caller's); `rec` holds the block's grains' records (`load`).
+            unsafe {
+                store_wide::<D>(self.rec, task)
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            0
+        };
+        let per = Self::per::<D>();
+        let grains = (task.f[done..].iter_mut())
+            .zip(task.t[done..].iter_mut())
+            .zip(task.s[done..].iter_mut());
+        for (r, ((f, t), s)) in self.rec[per * done..].chunks_exact(per).zip(grains) {
             if D::DIM == 2 {
                 let a = r[0].0;
                 (*f, *s, *t) = (
@@ -149,6 +179,88 @@ impl<'b> Records<'b> {
             }
         }
     }
+}
+
+/// [`Records::load`] with AVX2, in 3D, for all the block's grains but the last: a force and a
+/// torque are three f64 each, loaded as four with the next grain's first, which ΣF_N or a zero
+/// then replaces. Returns how many grains it did, the first ones (none in 2D, whose scalar
+/// loop compiles as well). Moves only: the same bits.
+///
+/// # Safety
+/// AVX2, and `rec` holds [`Records::per`] records for each of the block's grains.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn load_wide<D: Dim>(rec: &mut [Rec], task: &BlockTask<'_, D>) -> usize {
+    use std::arch::x86_64::*;
+    if D::DIM != 3 {
+        return 0;
+    }
+    // Forces and torques are read as arrays of f64, three to a grain, no padding.
+    const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
+    let nb = task.f.len();
+    debug_assert!(std::mem::size_of::<D::Angular>() == 24);
+    debug_assert!(rec.len() == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    let (f, t, s) = (
+        task.f.as_ptr().cast::<f64>(),
+        task.t.as_ptr().cast::<f64>(),
+        task.s.as_ptr(),
+    );
+    let out = rec.as_mut_ptr().cast::<f64>();
+    let wide = nb.saturating_sub(1);
+    // SAFETY: the caller's: grain g's four f64 end at 3g + 4 ≤ 3nb as g < nb − 1; its records
+    // are at f64 8g and 8g + 4 of `rec`, 32-byte aligned.
+    unsafe {
+        for g in 0..wide {
+            let fv = _mm256_loadu_pd(f.add(3 * g));
+            let r0 = _mm256_blend_pd::<0b1000>(fv, _mm256_broadcast_sd(&*s.add(g)));
+            let tv = _mm256_loadu_pd(t.add(3 * g));
+            let r1 = _mm256_blend_pd::<0b1000>(tv, _mm256_setzero_pd());
+            _mm256_store_pd(out.add(8 * g), r0);
+            _mm256_store_pd(out.add(8 * g + 4), r1);
+        }
+    }
+    wide
+}
+
+/// [`Records::store`] with AVX2, for the grains [`load_wide`] did: a grain's force and torque
+/// are stored as four f64, the fourth landing on the next grain's first component, which that
+/// grain's own store, coming next, overwrites (the last grain is left to the caller). Returns
+/// how many grains it did. Moves only: the same bits.
+///
+/// # Safety
+/// AVX2, and `rec` holds [`Records::per`] records for each of the block's grains.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn store_wide<D: Dim>(rec: &[Rec], task: &mut BlockTask<'_, D>) -> usize {
+    use std::arch::x86_64::*;
+    if D::DIM != 3 {
+        return 0;
+    }
+    const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
+    let nb = task.f.len();
+    debug_assert!(std::mem::size_of::<D::Angular>() == 24);
+    debug_assert!(rec.len() == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    let (f, t, s) = (
+        task.f.as_mut_ptr().cast::<f64>(),
+        task.t.as_mut_ptr().cast::<f64>(),
+        task.s.as_mut_ptr(),
+    );
+    let inp = rec.as_ptr().cast::<f64>();
+    let wide = nb.saturating_sub(1);
+    // SAFETY: the caller's: grain g's four f64 end at 3g + 4 ≤ 3nb as g < nb − 1; its records
+    // are at f64 8g and 8g + 4 of `rec`, 32-byte aligned.
+    unsafe {
+        for g in 0..wide {
+            let (r0, r1) = (
+                _mm256_load_pd(inp.add(8 * g)),
+                _mm256_load_pd(inp.add(8 * g + 4)),
+            );
+            _mm256_storeu_pd(f.add(3 * g), r0);
+            _mm_storeh_pd(s.add(g), _mm256_extractf128_pd::<1>(r0));
+            _mm256_storeu_pd(t.add(3 * g), r1);
+        }
+    }
+    wide
 }
 
 /// Add a lane's record to record `r` of the block's grains.
