@@ -181,6 +181,21 @@ impl<'b> Records<'b> {
     }
 }
 
+/// How many of the block's grains [`load_wide`] and [`store_wide`] move: all but the last in 3D,
+/// none in 2D. (Forces and torques are then read as arrays of f64, three to a grain.)
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn wide_grains<D: Dim>(records: usize, task: &BlockTask<'_, D>) -> usize {
+    if D::DIM != 3 {
+        return 0;
+    }
+    const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
+    let nb = task.f.len();
+    assert!(std::mem::size_of::<D::Angular>() == 24);
+    debug_assert!(records == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    nb.saturating_sub(1)
+}
+
 /// [`Records::load`] with AVX2, in 3D, for all the block's grains but the last: a force and a
 /// torque are three f64 each, loaded as four with the next grain's first, which ΣF_N or a zero
 /// then replaces. Returns how many grains it did, the first ones (none in 2D, whose scalar
@@ -192,21 +207,13 @@ impl<'b> Records<'b> {
 #[inline(always)]
 unsafe fn load_wide<D: Dim>(rec: &mut [Rec], task: &BlockTask<'_, D>) -> usize {
     use std::arch::x86_64::*;
-    if D::DIM != 3 {
-        return 0;
-    }
-    // Forces and torques are read as arrays of f64, three to a grain, no padding.
-    const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
-    let nb = task.f.len();
-    debug_assert!(std::mem::size_of::<D::Angular>() == 24);
-    debug_assert!(rec.len() == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    let wide = wide_grains(rec.len(), task);
     let (f, t, s) = (
         task.f.as_ptr().cast::<f64>(),
         task.t.as_ptr().cast::<f64>(),
         task.s.as_ptr(),
     );
     let out = rec.as_mut_ptr().cast::<f64>();
-    let wide = nb.saturating_sub(1);
     // SAFETY: the caller's: grain g's four f64 end at 3g + 4 ≤ 3nb as g < nb − 1; its records
     // are at f64 8g and 8g + 4 of `rec`, 32-byte aligned.
     unsafe {
@@ -233,20 +240,13 @@ unsafe fn load_wide<D: Dim>(rec: &mut [Rec], task: &BlockTask<'_, D>) -> usize {
 #[inline(always)]
 unsafe fn store_wide<D: Dim>(rec: &[Rec], task: &mut BlockTask<'_, D>) -> usize {
     use std::arch::x86_64::*;
-    if D::DIM != 3 {
-        return 0;
-    }
-    const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
-    let nb = task.f.len();
-    debug_assert!(std::mem::size_of::<D::Angular>() == 24);
-    debug_assert!(rec.len() == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    let wide = wide_grains(rec.len(), task);
     let (f, t, s) = (
         task.f.as_mut_ptr().cast::<f64>(),
         task.t.as_mut_ptr().cast::<f64>(),
         task.s.as_mut_ptr(),
     );
     let inp = rec.as_ptr().cast::<f64>();
-    let wide = nb.saturating_sub(1);
     // SAFETY: the caller's: grain g's four f64 end at 3g + 4 ≤ 3nb as g < nb − 1; its records
     // are at f64 8g and 8g + 4 of `rec`, 32-byte aligned.
     unsafe {
