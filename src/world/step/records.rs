@@ -192,7 +192,12 @@ fn wide_grains<D: Dim>(records: usize, task: &BlockTask<'_, D>) -> usize {
     const { assert!(std::mem::size_of::<D::Vector>() == 8 * D::DIM) };
     let nb = task.f.len();
     assert!(std::mem::size_of::<D::Angular>() == 24);
-    debug_assert!(records == 2 * nb && task.t.len() == nb && task.s.len() == nb);
+    // The raw reads and writes of `load_wide` and `store_wide` rest on these lengths (once a
+    // block: no cost to speak of).
+    assert!(
+        records == 2 * nb && task.t.len() == nb && task.s.len() == nb,
+        "block arrays of unequal lengths (a bug: please report it)"
+    );
     nb.saturating_sub(1)
 }
 
