@@ -1,6 +1,6 @@
 //! The reference tables of the docs against the code: `docs/scenes.md` (every scene key, its
-//! default and its range) and README's metrics columns (the fields of `StageMetrics`, in the
-//! order the CSV writes them).
+//! default and its range) and the metrics columns of `docs/outputs.md` (the fields of
+//! `StageMetrics`, in the order the CSV writes them).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
@@ -411,11 +411,11 @@ fn every_documented_range_is_what_validation_enforces() {
 
 #[test]
 fn the_metrics_table_lists_the_csv_columns_in_order() {
-    let readme = doc("README.md");
-    let section = readme
-        .split("### Metrics columns")
+    let outputs = doc("docs/outputs.md");
+    let section = outputs
+        .split("## Metrics columns")
         .nth(1)
-        .expect("README has a Metrics columns section");
+        .expect("docs/outputs.md has a Metrics columns section");
     let section = section.split("\n#").next().unwrap();
     let documented: Vec<String> = rows(section)
         .into_iter()
@@ -427,7 +427,7 @@ fn the_metrics_table_lists_the_csv_columns_in_order() {
     let fields: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     assert_eq!(
         documented, fields,
-        "README's metrics table and StageMetrics differ"
+        "the metrics table of docs/outputs.md and StageMetrics differ"
     );
     assert_eq!(StageMetrics::HEADER.split(',').collect::<Vec<_>>(), fields);
 }
