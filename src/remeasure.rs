@@ -92,7 +92,7 @@ pub fn remeasure(opts: &RemeasureOptions) -> Result<Remeasured> {
     let index = read_index(dir)?;
     let now = row_of(&index, opts.stage, false, dir)?;
     let then = row_of(&index, opts.reference, true, dir)?;
-    let Some(measured) = now.measured else {
+    let (Some(measured), Some(measured_then)) = (now.measured, then.measured) else {
         bail!(
             "{}: the index has no box columns (written by an older psdem); dump the run again",
             dir.display()
@@ -114,8 +114,8 @@ pub fn remeasure(opts: &RemeasureOptions) -> Result<Remeasured> {
         );
     }
     let mut out = match cur.dim {
-        2 => measure_in::<D2>(&cur, &refg, measured, opts)?,
-        _ => measure_in::<D3>(&cur, &refg, measured, opts)?,
+        2 => measure_in::<D2>(&cur, &refg, (measured_then, measured), opts)?,
+        _ => measure_in::<D3>(&cur, &refg, (measured_then, measured), opts)?,
     };
     out.stage = now.stage;
     out.mass_loss = now.mass_loss;
@@ -123,10 +123,15 @@ pub fn remeasure(opts: &RemeasureOptions) -> Result<Remeasured> {
     Ok(out)
 }
 
+/// A box's lower and upper corners `[x, y, z]`.
+type Corners = ([f64; 3], [f64; 3]);
+
+/// The bands of `cur` against `refg`, the measured boxes `(then, now)` giving the homogeneous
+/// deformation the strain is taken relative to.
 fn measure_in<D: Dim>(
     cur: &GrainTable,
     refg: &GrainTable,
-    (lo, hi): ([f64; 3], [f64; 3]),
+    (then, (lo, hi)): (Corners, Corners),
     opts: &RemeasureOptions,
 ) -> Result<Remeasured> {
     let at: HashMap<u32, usize> = refg.id.iter().enumerate().map(|(k, &id)| (id, k)).collect();
@@ -145,8 +150,9 @@ fn measure_in<D: Dim>(
         0.0
     };
     let (lo, hi) = (D::from_xyz(lo), D::from_xyz(hi));
-    let fit = measure::STRAIN_FIT_DIAMETERS * mean_d;
-    let eps = measure::strain_tensors::<D>(&reference, &pos, &cur.radius, fit);
+    let fh = measure::box_map::<D>((D::from_xyz(then.0), D::from_xyz(then.1)), (lo, hi));
+    let fit = measure::strain_fit_diameters(D::DIM) * mean_d;
+    let eps = measure::non_affine_tensors::<D>(&reference, &pos, &cur.radius, fit, fh);
     let bopts = BandOptions::default();
     let (bands, localisation) =
         measure::bands::bands_and_localisation::<D>(&pos, &eps, lo, hi, mean_d, &bopts);

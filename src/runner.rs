@@ -249,6 +249,8 @@ impl<D: Dim> Session<D> {
             contacts: &[],
             ref_pos: None,
             strain: None,
+            strain_total: None,
+            strain_yz: None,
             circles: &[],
             scalars: &scalars,
             histograms: &[],
@@ -407,6 +409,8 @@ impl<D: Dim> Session<D> {
                 ref_pos: (p.strain_reference().len() == p.world.grains.len())
                     .then_some(p.strain_reference()),
                 strain: report.strain.as_ref(),
+                strain_total: report.strain_total.as_ref(),
+                strain_yz: report.strain_yz.as_ref(),
                 circles: &report.circles,
                 scalars: &scalars,
                 histograms: &hists,

@@ -12,10 +12,28 @@
 // Test helpers may panic: a panic here is a failed test with its message.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use glam::{DVec2, DVec3};
+mod synthetic;
+
+use glam::{DMat3, DVec2, DVec3};
 use psdem::math::{D2, D3};
 use psdem::measure::bands::{Band, BandOptions, BandShape, find_bands};
-use psdem::measure::{STRAIN_FIT_DIAMETERS, grain_shear, strain_tensors};
+use psdem::measure::{grain_shear, non_affine_tensors, strain_fit_diameters};
+use synthetic::{lattice_2d, rng};
+
+/// The box's deformation under the uniform shortening, 2D and 3D: the homogeneous deformation
+/// the non-affine strain is taken relative to.
+fn shortened(dim: usize) -> DMat3 {
+    let mut d = DVec3::ONE;
+    d[dim - 1] = 1.0 - SHORTENING;
+    DMat3::from_diagonal(d)
+}
+
+/// The strain fit's radius in 2D (mean diameters).
+const STRAIN_FIT_DIAMETERS: f64 = strain_fit_diameters(2);
+
+fn lattice_3d(n: usize, seed: u64) -> Vec<DVec3> {
+    synthetic::lattice_3d([n, n, n], seed)
+}
 
 /// Uniform vertical shortening of every field (the compaction of a dissolving packing).
 const SHORTENING: f64 = 0.02;
@@ -23,38 +41,6 @@ const SHORTENING: f64 = 0.02;
 const GAMMA: f64 = 0.12;
 /// Amplitude of the random non-affine displacement of each grain (in grain diameters).
 const NOISE: f64 = 0.004;
-
-fn rng(seed: u64) -> impl FnMut() -> f64 {
-    let mut s = seed;
-    move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-/// A jittered square lattice of unit-diameter disks filling `[0, nx] × [0, ny]`.
-fn lattice_2d(nx: usize, ny: usize, seed: u64) -> Vec<DVec2> {
-    let mut r = rng(seed);
-    (0..nx * ny)
-        .map(|k| {
-            let (x, y) = ((k % nx) as f64 + 0.5, (k / nx) as f64 + 0.5);
-            DVec2::new(x + 0.3 * (r() - 0.5), y + 0.3 * (r() - 0.5))
-        })
-        .collect()
-}
-
-/// A jittered cubic lattice of unit-diameter spheres filling `[0, n]³`.
-fn lattice_3d(n: usize, seed: u64) -> Vec<DVec3> {
-    let mut r = rng(seed);
-    (0..n * n * n)
-        .map(|k| {
-            let c = DVec3::new((k % n) as f64, ((k / n) % n) as f64, (k / (n * n)) as f64);
-            c + DVec3::splat(0.5) + DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.3
-        })
-        .collect()
-}
 
 /// The slip of a zone of width `w` at signed distance `d` from its mid-surface.
 fn slip(d: f64, w: f64) -> f64 {
@@ -91,13 +77,13 @@ fn moved_3d(pos: &[DVec3], seed: u64, zones: impl Fn(DVec3) -> DVec3) -> Vec<DVe
 
 fn bands_2d(pos: &[DVec2], moved: &[DVec2], size: DVec2) -> Vec<Band> {
     let radius = vec![0.5; pos.len()];
-    let eps = strain_tensors::<D2>(pos, moved, &radius, STRAIN_FIT_DIAMETERS);
+    let eps = non_affine_tensors::<D2>(pos, moved, &radius, STRAIN_FIT_DIAMETERS, shortened(2));
     find_bands::<D2>(moved, &eps, DVec2::ZERO, size, 1.0, &BandOptions::default())
 }
 
 fn bands_3d(pos: &[DVec3], moved: &[DVec3], n: usize) -> Vec<Band> {
     let radius = vec![0.5; pos.len()];
-    let eps = strain_tensors::<D3>(pos, moved, &radius, STRAIN_FIT_DIAMETERS);
+    let eps = non_affine_tensors::<D3>(pos, moved, &radius, strain_fit_diameters(3), shortened(3));
     find_bands::<D3>(
         moved,
         &eps,
@@ -199,8 +185,10 @@ fn a_v_of_conjugate_bands_gives_both_arms() {
         let r = b.rises_towards();
         check(b, 56.0, 6.0, &r, &found);
         // Each arm runs from the bottom to the top: 40/sin 56° ≈ 48 grains, not across the
-        // whole box as a line through it would (60 wide).
-        assert!(b.length > 38.0 && b.length < 52.0, "{found:#?}");
+        // whole box as a line through it would (60 wide). The arm found second loses the part
+        // near the apex that the first arm's mask covers (its visible width and two grains
+        // on either side, about ten grains along the second arm): at least 36 of its 48.
+        assert!(b.length >= 36.0 && b.length < 52.0, "{found:#?}");
         // An arm's centre lies on its own side of the apex.
         let side = if r == "+x" { 1.0 } else { -1.0 };
         assert!((b.centre[0] - 30.0) * side > 5.0, "{found:#?}");
@@ -260,9 +248,11 @@ fn a_3d_plane_13_grains_wide_in_the_paper_box() {
     let found = bands_3d(&pos, &moved, n);
     assert_eq!(found.len(), 1, "{found:#?}");
     assert_eq!(found[0].shape, BandShape::Plane, "{found:#?}");
-    // Known limit: a plane filling two thirds of a 20-grain box is found 4.7° too shallow
-    // (51.3°; the 2D band of the same size within 2°): the few grains outside it, in two
-    // corner wedges, leave its orientation weakly defined. Its width is right.
+    // Known limit: a plane filling two thirds of a 20-grain box is found 4.6° too shallow
+    // (51.4°; the 2D band of the same size within 2°): the few grains outside it, in two
+    // corner wedges, leave its orientation weakly defined, and neither the two-level strip
+    // refinement over ±8° nor the non-affine strain moves it. Its width is right. A plane 6
+    // grains wide in the same box is found within 2° (`tests/bands_compaction.rs`).
     check_within(&found[0], (56.0, 5.0), 13.0, "+y", &found);
 }
 
@@ -288,13 +278,40 @@ fn a_3d_cone_is_found_as_a_cone() {
     check(b, dip, w, "outward", &found);
 }
 
-/// The fit radius, by a resolution test: under a uniform shortening of 2 % with a non-affine
-/// displacement of 0.02 d̄ per grain (as large as the affine displacement across one grain),
-/// the scatter of γmax falls as the fit widens, while the visible width of a 6-grain band
-/// grows with it. The chosen radius ([`STRAIN_FIT_DIAMETERS`]) must keep the scatter below a
-/// third of the background strain and the band's FWHM within a grain of 6.
+/// Mean and standard deviation of the finite values.
+fn mean_sd(g: &[f64]) -> (f64, f64) {
+    let g: Vec<f64> = g.iter().copied().filter(|g| g.is_finite()).collect();
+    let mean = g.iter().sum::<f64>() / g.len() as f64;
+    let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
+    (mean, sd)
+}
+
+/// The noise and resolution of each fit radius: `(fit, noise floor / 0.01, scatter / 0.01,
+/// FWHM, visible width)` of the non-affine γmax under a uniform shortening of 2 % with a
+/// non-affine displacement of 0.02 d̄ per grain (as large as the affine displacement across one
+/// grain), and of a 6-grain band at 56° on it. 0.01 is the γmax of that shortening: the
+/// strain of a weak band.
+type FitRow = (f64, f64, f64, f64, f64);
+
+/// Asserts the chosen radius of a dimension from its table: its noise floor and scatter below
+/// a third of 0.01, the band's FWHM within a grain of 6, and no smaller radius of the table
+/// meeting all three (so it is the sharpest fit that is quiet enough); a narrower fit noisier.
+fn check_fit_table(rows: &[FitRow], chosen: f64) {
+    let quiet = |r: &FitRow| r.1 < 1.0 / 3.0 && r.2 < 1.0 / 3.0 && (r.3 - 6.0).abs() <= 1.0;
+    let c = rows
+        .iter()
+        .find(|r| r.0 == chosen)
+        .expect("the chosen radius is in the table");
+    assert!(quiet(c), "{rows:?}");
+    let first = rows.iter().find(|r| quiet(r)).map(|r| r.0);
+    assert_eq!(first, Some(chosen), "the smallest quiet radius: {rows:?}");
+    assert!(rows[0].2 > 1.5 * c.2, "a narrower fit is noisier: {rows:?}");
+}
+
+/// The fit radius in 2D, by a noise and resolution test ([`FitRow`]): the scatter falls as the
+/// fit widens, while the visible width of the band grows with it.
 #[test]
-fn the_fit_radius_trades_noise_against_resolution() {
+fn the_fit_radius_trades_noise_against_resolution_in_2d() {
     let pos = lattice_2d(60, 60, 19);
     let radius = vec![0.5; pos.len()];
     let noisy = |seed, zones: &dyn Fn(DVec2) -> DVec2| {
@@ -309,43 +326,50 @@ fn the_fit_radius_trades_noise_against_resolution() {
     let plain = noisy(20, &|_| DVec2::ZERO);
     let band = noisy(21, &|p| zone_2d(p, DVec2::splat(30.0), 56.0, 6.0));
     let mut rows = Vec::new();
-    for fit in [1.5, 2.0, 3.0, 4.0] {
-        let g: Vec<f64> = grain_shear::<D2>(&pos, &plain, &radius, fit)
-            .into_iter()
-            .filter(|g| g.is_finite())
-            .collect();
-        let mean = g.iter().sum::<f64>() / g.len() as f64;
-        let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / g.len() as f64).sqrt();
-        let eps = strain_tensors::<D2>(&pos, &band, &radius, fit);
-        let found = find_bands::<D2>(
-            &band,
-            &eps,
-            DVec2::ZERO,
-            DVec2::splat(60.0),
-            1.0,
-            &BandOptions::default(),
-        );
+    for fit in [1.5, 2.0, 2.5, 3.0, 4.0] {
+        let (mean, sd) = mean_sd(&grain_shear::<D2>(&pos, &plain, &radius, fit, shortened(2)));
+        let eps = non_affine_tensors::<D2>(&pos, &band, &radius, fit, shortened(2));
+        let (lo, hi) = (DVec2::ZERO, DVec2::splat(60.0));
+        let found = find_bands::<D2>(&band, &eps, lo, hi, 1.0, &BandOptions::default());
         let (fwhm, visible) = found.first().map_or((f64::NAN, f64::NAN), |b| {
             (b.thickness_grains, b.visible_thickness_grains)
         });
-        eprintln!(
-            "fit {fit} d: scatter/background {:.3}, bands {}, FWHM {fwhm:.2}, visible {visible:.2}",
-            sd / 0.01,
-            found.len()
-        );
-        rows.push((fit, sd / 0.01, fwhm, visible));
+        rows.push((fit, mean / 0.01, sd / 0.01, fwhm, visible));
     }
-    let chosen = rows
-        .iter()
-        .find(|r| r.0 == STRAIN_FIT_DIAMETERS)
-        .expect("the chosen radius is in the table");
-    assert!(chosen.1 < 1.0 / 3.0, "{rows:?}");
-    assert!((chosen.2 - 6.0).abs() <= 1.0, "{rows:?}");
-    assert!(
-        rows[0].1 > 1.5 * chosen.1,
-        "a narrower fit is noisier: {rows:?}"
-    );
-    assert!(rows[3].1 < chosen.1, "{rows:?}");
+    eprintln!("2D (fit, floor, scatter, FWHM, visible): {rows:.3?}");
+    check_fit_table(&rows, STRAIN_FIT_DIAMETERS);
+}
+
+/// The fit radius in 3D, by the same test in a box 20 grains across ([`FitRow`]).
+#[test]
+fn the_fit_radius_trades_noise_against_resolution_in_3d() {
+    let n = 20;
+    let pos = lattice_3d(n, 22);
+    let radius = vec![0.5; pos.len()];
+    let noisy = |seed, zones: &dyn Fn(DVec3) -> DVec3| {
+        let mut r = rng(seed);
+        pos.iter()
+            .map(|&p| {
+                let noise = DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 2.0 * 0.02;
+                p + zones(p) - DVec3::new(0.0, 0.0, SHORTENING * p.z) + noise
+            })
+            .collect::<Vec<DVec3>>()
+    };
+    let plain = noisy(23, &|_| DVec3::ZERO);
+    let band = noisy(24, &|p| plane_zone(p, DVec3::splat(10.0), 56.0, 0.0, 6.0));
+    let mut rows = Vec::new();
+    for fit in [1.5, 2.0, 2.5, 3.0] {
+        let (mean, sd) = mean_sd(&grain_shear::<D3>(&pos, &plain, &radius, fit, shortened(3)));
+        let eps = non_affine_tensors::<D3>(&pos, &band, &radius, fit, shortened(3));
+        let (lo, hi) = (DVec3::ZERO, DVec3::splat(n as f64));
+        let found = find_bands::<D3>(&band, &eps, lo, hi, 1.0, &BandOptions::default());
+        let (fwhm, visible) = found.first().map_or((f64::NAN, f64::NAN), |b| {
+            (b.thickness_grains, b.visible_thickness_grains)
+        });
+        rows.push((fit, mean / 0.01, sd / 0.01, fwhm, visible));
+    }
+    eprintln!("3D (fit, floor, scatter, FWHM, visible): {rows:.3?}");
+    check_fit_table(&rows, strain_fit_diameters(3));
 }
 
 /// The run's strain picture (`NAME.strain.png`) draws each band where the measurement put it:
@@ -405,7 +429,9 @@ fn the_strain_picture_draws_the_band_found() {
 
 /// The localisation index (the sharpest profile's peak excess over its background, relative to
 /// it) rises with a band's slip from the uniform field's level, and is above the band test's
-/// contrast (0.5) wherever a band is found.
+/// contrast (0.5) wherever a band is found. On the non-affine strain the background of a
+/// uniform field is its noise floor, and the lines along the edges, whose grains have
+/// one-sided fits, stand about twice above it: the uniform field's index is about 2, not 0.
 #[test]
 fn the_localisation_index_grows_with_the_band() {
     use psdem::measure::localisation_index;
@@ -415,23 +441,22 @@ fn the_localisation_index_grows_with_the_band() {
     let mut rows = Vec::new();
     for k in [0.0, 0.05, 0.1, 0.2, 0.4, 1.0] {
         let moved = moved_2d(&pos, 8, |p| zone_2d(p, c, 56.0, 8.0) * k);
-        let eps = strain_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS);
+        let eps =
+            non_affine_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS, shortened(2));
         let (lo, hi) = (DVec2::ZERO, DVec2::splat(60.0));
         let index = localisation_index::<D2>(&moved, &eps, lo, hi, 1.0, &BandOptions::default());
         let found = find_bands::<D2>(&moved, &eps, lo, hi, 1.0, &BandOptions::default());
         rows.push((k, index, found.len()));
     }
     eprintln!("slip factor, index, bands: {rows:?}");
-    // Uniform shortening with noise: well below the band test's contrast, and no band.
-    assert!(rows[0].1 < 0.5 && rows[0].2 == 0, "{rows:?}");
-    // It grows with the slip once the zone's shear outweighs the shortening's (below that the
-    // two partly cancel in γmax and the index stays at the noise level).
-    assert!(
-        rows[3..].windows(2).all(|w| w[1].1 > w[0].1) && rows[4].1 > 5.0 * rows[0].1,
-        "{rows:?}"
-    );
+    // Uniform shortening with noise: no band, and the index at the noise level.
+    assert!(rows[0].1 < 3.0 && rows[0].2 == 0, "{rows:?}");
+    // It grows with the slip from the smallest slip on (the compaction no longer in the
+    // field, nothing cancels the zone's shear).
+    assert!(rows.windows(2).all(|w| w[1].1 > w[0].1), "{rows:?}");
+    assert!(rows[1].1 > 2.0 * rows[0].1, "{rows:?}");
     // The full band: found, and far above the threshold.
-    assert!(rows[5].1 > 2.0 && rows[5].2 >= 1, "{rows:?}");
+    assert!(rows[5].1 > 20.0 && rows[5].2 >= 1, "{rows:?}");
     // Wherever a band is found, the index is above the contrast the test asks for.
     assert!(rows.iter().all(|r| r.2 == 0 || r.1 > 0.5), "{rows:?}");
 }
@@ -455,7 +480,8 @@ fn the_band_measurement_is_the_same_on_one_and_three_threads() {
     });
     let radius = vec![0.5; pos.len()];
     let two_d = || {
-        let eps = strain_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS);
+        let eps =
+            non_affine_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS, shortened(2));
         let found = bands_2d(&pos, &moved, DVec2::splat(60.0));
         // `{:?}` of f64 prints the shortest text that reads back to the same bits.
         format!("{eps:?} {found:?}")

@@ -13,7 +13,7 @@ use std::sync::atomic::AtomicBool;
 use glam::DVec2;
 use psdem::math::D2;
 use psdem::measure::bands::{BandOptions, find_bands};
-use psdem::measure::{STRAIN_FIT_DIAMETERS, StrainGrid, strain_tensors};
+use psdem::measure::{StrainGrid, non_affine_tensors, strain_fit_diameters};
 use psdem::record::guides::{
     BAND_SHADE, WEDGE_SHADE, band_label, band_segment, clip_segment, region_pixels,
 };
@@ -138,7 +138,8 @@ fn the_band_overlay_follows_the_measured_band() {
     let c = DVec2::splat(30.0);
     let (pos, moved) = zone_field(n, c, 56.0, 8.0);
     let radius = vec![0.5; pos.len()];
-    let eps = strain_tensors::<D2>(&pos, &moved, &radius, STRAIN_FIT_DIAMETERS);
+    let fh = glam::DMat3::from_diagonal(glam::DVec3::new(1.0, 0.98, 1.0));
+    let eps = non_affine_tensors::<D2>(&pos, &moved, &radius, strain_fit_diameters(2), fh);
     let size = DVec2::splat(n as f64);
     let bands = find_bands::<D2>(
         &moved,
@@ -235,6 +236,7 @@ fn the_band_overlay_follows_the_measured_band() {
             story: "a test",
             k_active: Some(k_active(30.0)),
             bands: Some(BandOverlay { bands, ..o }),
+            planes: None,
         })
         .unwrap();
     }

@@ -128,6 +128,8 @@ impl<D: Dim> Fixture<D> {
             contacts: &self.contacts,
             ref_pos: with_ref.then_some(self.ref_pos.as_slice()),
             strain: Some(&self.strain),
+            strain_total: Some(&self.strain),
+            strain_yz: None,
             circles: &self.circles,
             scalars,
             histograms: hists,

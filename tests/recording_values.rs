@@ -113,6 +113,8 @@ fn grains_carry_id_sum_fn_and_radius_ratio_with_a_mass_loss_timeline_and_propert
             contacts: &[],
             ref_pos: None,
             strain: None,
+            strain_total: None,
+            strain_yz: None,
             circles: &[],
             scalars: &[("k0", 0.5)],
             histograms: &[],

@@ -5,7 +5,8 @@
 //! - [`stress`]: the contact (Love–Weber) stress tensor and the stress ratio K0;
 //! - [`fabric`]: fabric tensor and the 2D Rothenburg–Bathurst anisotropies;
 //! - [`histogram`](mod@histogram): fixed-width histograms of sizes and forces;
-//! - [`strain`]: the γmax field of the displacement since dissolution began;
+//! - [`strain`]: the per-grain finite strain since dissolution began, total and non-affine
+//!   (relative to the packing's homogeneous deformation), and its maps;
 //! - [`bands`]: shear bands on the per-grain strain (every band and set, 2D lines, 3D planes,
 //!   cones, pyramids) and the band and wedge regions;
 //! - [`scalars`]: mass loss, unbalanced-force ratio, inertial number.
@@ -38,8 +39,10 @@ pub use scalars::{
     wall_normal_force,
 };
 pub use strain::{
-    SLICES_3D, STRAIN_FIT_DIAMETERS, StrainGrid, grain_max_shear, grain_shear, max_shear_3d,
-    max_shear_strain, strain_field, strain_field_of, strain_slices, strain_tensors,
+    GrainStrains, SLICES_3D, STRAIN_FIT_DIAMETERS_2D, STRAIN_FIT_DIAMETERS_3D, StrainGrid, box_map,
+    grain_max_shear, grain_shear, grain_strains, green_lagrange, homogeneous_map, max_shear_3d,
+    max_shear_strain, non_affine_tensors, shear_measure, strain_field, strain_field_of,
+    strain_fit_diameters, strain_slice_of, strain_slices, strain_tensors,
 };
 pub use stress::{
     Tensor3, contact_stress, force_on_j, mean_stress, stress_ratio_from_tensor, symmetric,

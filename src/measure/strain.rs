@@ -1,14 +1,26 @@
 //! The strain field of the displacement accumulated since dissolution began.
 //!
 //! **Definition.** For each grain `i`, the best-fit affine map of its neighbourhood (the
-//! grains whose *reference* centres lie within `neighbourhood` of its own, ≈ 3 mean
-//! diameters) is `F = (Σ x Xᵀ)(Σ X Xᵀ)⁻¹`, with `X = Xj − Xi` the reference and
-//! `x = xj − xi` the current relative positions (unweighted least squares; rigid
-//! translation drops out). The small-strain tensor is `ε = sym(F) − I`, extension positive,
-//! with *tensorial* shear components: a simple shear `ux = γ y` gives `εxy = γ/2`. The
-//! maximum shear strain in the plane of axes `(a, b)` is the radius of Mohr's circle,
-//! `γmax = √(((εaa − εbb)/2)² + εab²)`, so that simple shear gives
-//! `γmax = γ/2`; a rigid rotation gives `sym(R) − I = (cos θ − 1) I` in the plane, hence 0.
+//! grains whose *reference* centres lie within `neighbourhood` of its own;
+//! [`STRAIN_FIT_DIAMETERS_2D`] and [`STRAIN_FIT_DIAMETERS_3D`] mean diameters in a run) is `F = (Σ x Xᵀ)(Σ X Xᵀ)⁻¹`, with `X = Xj − Xi` the
+//! reference and `x = xj − xi` the current relative positions (unweighted least squares;
+//! rigid translation drops out). Its strain is the Green–Lagrange tensor `E = ½(FᵀF − I)`,
+//! extension positive, with *tensorial* shear components: a finite-strain measure (a rigid
+//! rotation of a band's grains gives 0, where the small strain `sym(F) − I` gives
+//! `(cos θ − 1) I`), equal to the small strain to first order (simple shear `ux = γ y` gives
+//! `Exy = γ/2`, `Eyy = γ²/2`). The maximum shear strain in the plane of axes `(a, b)` is the
+//! radius of Mohr's circle, `γmax = √(((Eaa − Ebb)/2)² + Eab²)`.
+//!
+//! **Total and non-affine.** The *total* strain is `E(F)`. The *non-affine* strain is
+//! `E(F F_h⁻¹)`, the deformation of the neighbourhood relative to the homogeneous deformation
+//! `F_h` of the box, `diag(Lᵢ/Lᵢ⁰)` from its walls ([`box_map`]; the packing's height where
+//! there is no top wall): under zero lateral strain the one-dimensional compaction (γmax ≈
+//! ε_v/2 of the total strain) drops out, and what remains is the localised shear a band is made
+//! of. The box's deformation is used rather than the least-squares affine fit of all grains
+//! ([`homogeneous_map`]) because rigid walls fix the packing's homogeneous deformation to the
+//! box's whatever happens inside, while the fit of the grains absorbs part of any band's own
+//! shear, the more the wider the band: a band 13 grains wide in a box 20 across leaves less
+//! non-affine shear inside it than outside.
 //! A grain whose neighbourhood is degenerate (fewer than DIM neighbours, or collinear /
 //! coplanar ones) has no strain. Removed grains (radius ≤ 0) are ignored.
 //!
@@ -109,15 +121,16 @@ fn outer(u: DVec3, v: DVec3) -> DMat3 {
     DMat3::from_cols(u * v.x, u * v.y, u * v.z)
 }
 
-/// Small strain `sym(F) − I` of the best-fit affine map around grain `i`, or `None` for a
-/// degenerate neighbourhood.
-fn fit_strain<D: Dim>(
+/// The best-fit affine map `F = (Σ x Xᵀ)(Σ X Xᵀ)⁻¹` of the neighbours of grain `i` within
+/// `radius` (reference positions), or `None` for a degenerate neighbourhood. In 2D the
+/// out-of-plane axis maps to itself.
+fn fit_map<D: Dim>(
     ref_pos: &[D::Vector],
     pos: &[D::Vector],
     cells: &CellList<D>,
     i: usize,
     radius: f64,
-) -> Option<Tensor3> {
+) -> Option<DMat3> {
     let (mut a, mut b, mut n) = (DMat3::ZERO, DMat3::ZERO, 0usize);
     let r2 = radius * radius;
     cells.for_each_near(ref_pos[i], |j| {
@@ -131,34 +144,107 @@ fn fit_strain<D: Dim>(
             n += 1;
         }
     });
+    solve_map::<D>(a, b, n)
+}
+
+/// `F = b a⁻¹` from the sums `a = Σ X Xᵀ`, `b = Σ x Xᵀ` of `n` pairs, `None` when `a` is
+/// singular to within 1e-6 of its scale (collinear or coplanar points) or `n < DIM`.
+fn solve_map<D: Dim>(mut a: DMat3, mut b: DMat3, n: usize) -> Option<DMat3> {
     let trace = a.x_axis.x + a.y_axis.y + a.z_axis.z;
     if D::DIM == 2 {
-        // The out-of-plane axis maps to itself.
         a.z_axis.z = 1.0;
         b.z_axis.z = 1.0;
     }
     let scale = (trace / D::DIM as f64).powi(D::DIM as i32);
-    if n < D::DIM || a.determinant() <= 1e-6 * scale {
+    let det = a.determinant();
+    if n < D::DIM || det.is_nan() || det <= 1e-6 * scale {
         return None;
     }
-    let f = b * a.inverse();
-    let mut eps = [[0.0; 3]; 3];
-    for (r, row) in eps.iter_mut().enumerate() {
-        for (c, e) in row.iter_mut().enumerate() {
-            *e = 0.5 * (f.col(c)[r] + f.col(r)[c]) - if r == c { 1.0 } else { 0.0 };
-        }
-    }
-    Some(eps)
+    Some(b * a.inverse())
 }
 
-/// Strain tensors of the grains chosen by `select` (None elsewhere and where degenerate).
-fn strains_where<D: Dim>(
+/// The Green–Lagrange strain `E = ½(FᵀF − I)` of the map `F`: a finite-strain measure that a
+/// rigid rotation leaves at zero, and that equals the small strain `sym(F) − I` to first order.
+pub fn green_lagrange(f: DMat3) -> Tensor3 {
+    let c = f.transpose() * f;
+    let mut e = [[0.0; 3]; 3];
+    for (r, row) in e.iter_mut().enumerate() {
+        for (k, v) in row.iter_mut().enumerate() {
+            *v = 0.5 * (c.col(k)[r] - if r == k { 1.0 } else { 0.0 });
+        }
+    }
+    e
+}
+
+/// The homogeneous deformation of a box: the stretch of each axis, `diag(Lᵢ / Lᵢ⁰)`, from the
+/// box `[lo0, hi0]` of the reference configuration to the box `[lo, hi]` now (walls, and the
+/// packing's height where there is no top wall). An axis whose reference extent is not
+/// positive keeps its length.
+pub fn box_map<D: Dim>(reference: (D::Vector, D::Vector), now: (D::Vector, D::Vector)) -> DMat3 {
+    let mut d = [1.0; 3];
+    for (a, v) in d.iter_mut().enumerate().take(D::DIM) {
+        let l0 = D::get(reference.1, a) - D::get(reference.0, a);
+        let l = D::get(now.1, a) - D::get(now.0, a);
+        if l0 > 0.0 && l > 0.0 {
+            *v = l / l0;
+        }
+    }
+    DMat3::from_diagonal(DVec3::from_array(d))
+}
+
+/// The least-squares affine map of every present grain's reference position to its current
+/// one, about their centroids, `F = (Σ x Xᵀ)(Σ X Xᵀ)⁻¹`; identity when the grains do not
+/// define one. Not the homogeneous deformation a band search should subtract when a band
+/// spans much of the box (the fit absorbs the band's own shear); [`box_map`] is.
+pub fn homogeneous_map<D: Dim>(ref_pos: &[D::Vector], pos: &[D::Vector], radius: &[f64]) -> DMat3 {
+    let n = ref_pos.len().min(pos.len()).min(radius.len());
+    let present = || (0..n).filter(|&k| radius[k] > 0.0);
+    let count = present().count();
+    if count == 0 {
+        return DMat3::IDENTITY;
+    }
+    let xyz = |v: D::Vector| DVec3::from_array(D::to_xyz(v));
+    let (c_ref, c_cur) = present().fold((DVec3::ZERO, DVec3::ZERO), |(a, b), k| {
+        (a + xyz(ref_pos[k]), b + xyz(pos[k]))
+    });
+    let (c_ref, c_cur) = (c_ref / count as f64, c_cur / count as f64);
+    // Scaled by the spread of the reference so the conditioning test is unit-free.
+    let spread = present()
+        .map(|k| (xyz(ref_pos[k]) - c_ref).length_squared())
+        .sum::<f64>()
+        .sqrt()
+        .max(f64::MIN_POSITIVE);
+    let (mut a, mut b) = (DMat3::ZERO, DMat3::ZERO);
+    for k in present() {
+        let xr = (xyz(ref_pos[k]) - c_ref) / spread;
+        let xc = (xyz(pos[k]) - c_cur) / spread;
+        a += outer(xr, xr);
+        b += outer(xc, xr);
+    }
+    solve_map::<D>(a, b, count).unwrap_or(DMat3::IDENTITY)
+}
+
+/// The per-grain strain of one field, fitted once: the total strain and the non-affine strain
+/// that the band search reads.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GrainStrains {
+    /// Green–Lagrange strain of each grain's fitted map `F` (None where there is no fit).
+    pub total: Vec<Option<Tensor3>>,
+    /// Green–Lagrange strain of `F F_h⁻¹`: each grain's deformation relative to the
+    /// homogeneous deformation `F_h` given (a run's: [`box_map`]; None where there is no fit).
+    pub non_affine: Vec<Option<Tensor3>>,
+    /// The homogeneous map `F_h`, `[row][column]` (2D: `[2][2] = 1`).
+    pub homogeneous: [[f64; 3]; 3],
+}
+
+/// Fitted maps of the grains chosen by `select` (None elsewhere and where degenerate).
+fn maps_where<D: Dim>(
     ref_pos: &[D::Vector],
     pos: &[D::Vector],
     radius: &[f64],
     neighbourhood: f64,
     select: impl Fn(usize) -> bool + Sync,
-) -> Vec<Option<Tensor3>> {
+) -> Vec<Option<DMat3>> {
     let n = ref_pos.len().min(pos.len()).min(radius.len());
     let present = |k: usize| k < n && radius[k] > 0.0;
     let cells = CellList::<D>::new(&ref_pos[..n], present, neighbourhood);
@@ -169,7 +255,7 @@ fn strains_where<D: Dim>(
         .map(|i| {
             let wanted = present(i) && select(i) && neighbourhood > 0.0;
             if wanted {
-                fit_strain(ref_pos, pos, &cells, i, neighbourhood)
+                fit_map(ref_pos, pos, &cells, i, neighbourhood)
             } else {
                 None
             }
@@ -177,8 +263,22 @@ fn strains_where<D: Dim>(
         .collect()
 }
 
-/// Small-strain tensor of every grain (3×3, zero out-of-plane row in 2D), from the best-fit
-/// affine map of its neighbours within `neighbourhood` in the reference configuration.
+/// Total strain tensors of the grains chosen by `select`.
+fn strains_where<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+    select: impl Fn(usize) -> bool + Sync,
+) -> Vec<Option<Tensor3>> {
+    maps_where::<D>(ref_pos, pos, radius, neighbourhood, select)
+        .into_iter()
+        .map(|f| f.map(green_lagrange))
+        .collect()
+}
+
+/// Green–Lagrange strain tensor of every grain (3×3, zero out-of-plane row in 2D), from the
+/// best-fit affine map of its neighbours within `neighbourhood` in the reference configuration.
 pub fn strain_tensors<D: Dim>(
     ref_pos: &[D::Vector],
     pos: &[D::Vector],
@@ -186,6 +286,42 @@ pub fn strain_tensors<D: Dim>(
     neighbourhood: f64,
 ) -> Vec<Option<Tensor3>> {
     strains_where::<D>(ref_pos, pos, radius, neighbourhood, |_| true)
+}
+
+/// The total and the non-affine strain of every grain (see [`GrainStrains`]) relative to the
+/// homogeneous deformation `fh`, from one fit.
+pub fn grain_strains<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+    fh: DMat3,
+) -> GrainStrains {
+    let maps = maps_where::<D>(ref_pos, pos, radius, neighbourhood, |_| true);
+    let inv = if fh.determinant().abs() > 0.0 {
+        fh.inverse()
+    } else {
+        DMat3::IDENTITY
+    };
+    GrainStrains {
+        total: maps.iter().map(|f| f.map(green_lagrange)).collect(),
+        non_affine: maps
+            .iter()
+            .map(|f| f.map(|f| green_lagrange(f * inv)))
+            .collect(),
+        homogeneous: [0, 1, 2].map(|r| [0, 1, 2].map(|c| fh.col(c)[r])),
+    }
+}
+
+/// The non-affine strain tensors alone ([`GrainStrains::non_affine`]) relative to `fh`.
+pub fn non_affine_tensors<D: Dim>(
+    ref_pos: &[D::Vector],
+    pos: &[D::Vector],
+    radius: &[f64],
+    neighbourhood: f64,
+    fh: DMat3,
+) -> Vec<Option<Tensor3>> {
+    grain_strains::<D>(ref_pos, pos, radius, neighbourhood, fh).non_affine
 }
 
 /// γmax of every grain in the plane `x`–vertical (NaN where there is no fit).
@@ -202,10 +338,27 @@ pub fn grain_max_shear<D: Dim>(
         .collect()
 }
 
-/// Radius of the strain fit in mean grain diameters: the neighbourhood of [`grain_shear`] and
-/// of the strain map in a run (chosen by the resolution test in `tests/bands.rs`; see
-/// VALIDATION.md, "Shear bands").
-pub const STRAIN_FIT_DIAMETERS: f64 = 3.0;
+/// Radius of the strain fit in mean grain diameters, in 2D: the neighbourhood of
+/// [`grain_shear`] and of the strain map in a 2D run. Chosen by the noise and resolution test
+/// in `tests/bands.rs`: the smallest radius, in steps of half a diameter, whose non-affine
+/// γmax under a grain-scale noise of 0.02 d̄ per grain has its mean and its scatter below a
+/// third of 0.01 (the strain of a weak band), and which resolves a band 6 grains wide within a
+/// grain.
+pub const STRAIN_FIT_DIAMETERS_2D: f64 = 2.5;
+
+/// Radius of the strain fit in mean grain diameters, in 3D, chosen by the same test in 3D.
+/// It is larger than in 2D although a sphere holds more neighbours than a circle: the 3D
+/// maximum shear is the largest over every plane, so the same noise raises it more.
+pub const STRAIN_FIT_DIAMETERS_3D: f64 = 3.0;
+
+/// The strain fit's radius in mean diameters for a dimension (2 or 3).
+pub const fn strain_fit_diameters(dim: usize) -> f64 {
+    if dim == 3 {
+        STRAIN_FIT_DIAMETERS_3D
+    } else {
+        STRAIN_FIT_DIAMETERS_2D
+    }
+}
 
 /// Maximum shear strain of the full 3D tensor: `(ε₁ − ε₃)/2`, half the difference of its
 /// largest and smallest principal strains (eigenvalues by the trigonometric solution of the
@@ -228,29 +381,32 @@ pub fn max_shear_3d(eps: &Tensor3) -> f64 {
     0.5 * (e1 - e3)
 }
 
-/// The maximum shear strain of every grain, for the band measurement: in 2D the in-plane
-/// γmax, in 3D [`max_shear_3d`] (NaN where there is no fit). `fit_diameters` is the
-/// neighbourhood in mean diameters of the present grains.
+/// The maximum shear strain of every grain's non-affine strain ([`GrainStrains::non_affine`]),
+/// as the band measurement reads it: in 2D the in-plane γmax, in 3D [`max_shear_3d`] (NaN
+/// where there is no fit). `fit_diameters` is the neighbourhood in mean diameters of the
+/// present grains, `fh` the homogeneous deformation.
 pub fn grain_shear<D: Dim>(
     ref_pos: &[D::Vector],
     pos: &[D::Vector],
     radius: &[f64],
     fit_diameters: f64,
+    fh: DMat3,
 ) -> Vec<f64> {
     let present: Vec<f64> = radius.iter().copied().filter(|&r| r > 0.0).collect();
     let mean_d = 2.0 * present.iter().sum::<f64>() / present.len().max(1) as f64;
-    let eps = strain_tensors::<D>(ref_pos, pos, radius, fit_diameters * mean_d);
+    let eps = non_affine_tensors::<D>(ref_pos, pos, radius, fit_diameters * mean_d, fh);
     eps.iter()
-        .map(|e| {
-            e.map_or(f64::NAN, |e| {
-                if D::DIM == 2 {
-                    max_shear_strain(&e, [0, 1])
-                } else {
-                    max_shear_3d(&e)
-                }
-            })
-        })
+        .map(|e| e.map_or(f64::NAN, |e| shear_measure::<D>(&e)))
         .collect()
+}
+
+/// The band measurement's shear measure of a tensor: 2D the in-plane γmax, 3D [`max_shear_3d`].
+pub fn shear_measure<D: Dim>(e: &Tensor3) -> f64 {
+    if D::DIM == 2 {
+        max_shear_strain(e, [0, 1])
+    } else {
+        max_shear_3d(e)
+    }
 }
 
 /// An empty grid over `[lo, hi]` in `plane`, `cells_across` cells across the horizontal and
@@ -375,6 +531,22 @@ pub fn strain_field_of<D: Dim>(
     neighbourhood: f64,
 ) -> StrainGrid {
     let slice = (D::DIM == 3).then_some(SLICES_3D[0]);
+    rasterise::<D>(eps, pos, radius, lo, hi, cells_across, neighbourhood, slice)
+}
+
+/// The γmax map of one vertical slice of a 3D box, `(axis normal to it, position as a
+/// fraction of the box along it)`, from tensors already fitted (as [`strain_field_of`], which
+/// gives the slice `(1, 0.5)`): the grains of the slab `±neighbourhood` about it.
+pub fn strain_slice_of<D: Dim>(
+    eps: &[Option<Tensor3>],
+    pos: &[D::Vector],
+    radius: &[f64],
+    (lo, hi): (D::Vector, D::Vector),
+    cells_across: usize,
+    neighbourhood: f64,
+    slice: (usize, f64),
+) -> StrainGrid {
+    let slice = (D::DIM == 3).then_some(slice);
     rasterise::<D>(eps, pos, radius, lo, hi, cells_across, neighbourhood, slice)
 }
 
@@ -532,16 +704,116 @@ mod tests {
         )
     }
 
+    /// Green–Lagrange strain of simple shear `ux = γ y`: `E = [[0, γ/2], [γ/2, γ²/2]]`, whose
+    /// Mohr radius is `√((γ²/4)² + (γ/2)²)`.
+    fn simple_shear_gamma_max(gamma: f64) -> f64 {
+        ((gamma * gamma / 4.0).powi(2) + (gamma / 2.0).powi(2)).sqrt()
+    }
+
     #[test]
-    fn simple_shear_gives_half_gamma_everywhere() {
+    fn simple_shear_gives_its_finite_strain_everywhere() {
         let gamma = 0.02;
         let grid = field_2d(|p| DVec2::new(p.x + gamma * p.y, p.y));
         assert_eq!((grid.nx, grid.ny), (15, 15));
+        let want = simple_shear_gamma_max(gamma);
         assert!(
-            grid.values.iter().all(|v| (v - gamma / 2.0).abs() < 1e-12),
+            grid.values.iter().all(|v| (v - want).abs() < 1e-12),
             "{:?}",
             grid.values
         );
+    }
+
+    #[test]
+    fn green_lagrange_is_zero_for_a_rotation_and_exact_for_stretch() {
+        let t: f64 = 0.4;
+        let rot = DMat3::from_rotation_z(t);
+        let e = green_lagrange(rot);
+        assert!(e.iter().flatten().all(|v| v.abs() < 1e-15), "{e:?}");
+        // The small strain sym(R) − I of the same rotation is (cos t − 1) = −0.079 on the
+        // diagonal: what a finite-strain measure removes.
+        let stretch = DMat3::from_diagonal(DVec3::new(1.0, 1.0, 0.75));
+        let e = green_lagrange(stretch);
+        assert!((e[2][2] - 0.5 * (0.5625 - 1.0)).abs() < 1e-15 && e[0][0] == 0.0);
+    }
+
+    #[test]
+    fn the_homogeneous_map_is_recovered_and_an_affine_field_has_no_non_affine_strain() {
+        let (pos, radius) = packing_2d(20);
+        // Zero lateral strain at 25 % with a slight tilt: an affine map, F = [[1, 0.03], [0, 0.75]].
+        let current: Vec<DVec2> = pos
+            .iter()
+            .map(|p| DVec2::new(p.x + 0.03 * p.y + 1.0, 0.75 * p.y - 2.0))
+            .collect();
+        let fit = homogeneous_map::<D2>(&pos, &current, &radius);
+        let s = grain_strains::<D2>(&pos, &current, &radius, 3.0, fit);
+        let f = s.homogeneous;
+        assert!(
+            (f[0][0] - 1.0).abs() < 1e-12 && (f[0][1] - 0.03).abs() < 1e-12,
+            "{f:?}"
+        );
+        assert!(
+            f[1][0].abs() < 1e-12 && (f[1][1] - 0.75).abs() < 1e-12,
+            "{f:?}"
+        );
+        assert!(f[2][2] == 1.0, "{f:?}");
+        let total: Vec<f64> = s
+            .total
+            .iter()
+            .flatten()
+            .map(|e| max_shear_strain(e, [0, 1]))
+            .collect();
+        assert!(
+            total.iter().all(|g| *g > 0.1),
+            "the compaction is in the total strain"
+        );
+        for e in s.non_affine.iter().flatten() {
+            assert!(e.iter().flatten().all(|v| v.abs() < 1e-12), "{e:?}");
+        }
+        // In 3D likewise.
+        let n = 8;
+        let p3: Vec<DVec3> = (0..n * n * n)
+            .map(|k| DVec3::new((k % n) as f64, ((k / n) % n) as f64, (k / (n * n)) as f64))
+            .map(|c| {
+                c + DVec3::new(
+                    0.1 * (c.y * 1.3).sin(),
+                    0.1 * (c.z * 0.7).cos(),
+                    0.1 * (c.x * 2.1).sin(),
+                )
+            })
+            .collect();
+        let c3: Vec<DVec3> = p3
+            .iter()
+            .map(|p| DVec3::new(p.x, p.y + 0.02 * p.x, 0.75 * p.z))
+            .collect();
+        let r3 = vec![0.5; p3.len()];
+        let s3 = grain_strains::<D3>(&p3, &c3, &r3, 2.0, homogeneous_map::<D3>(&p3, &c3, &r3));
+        assert!(
+            (s3.homogeneous[2][2] - 0.75).abs() < 1e-12
+                && (s3.homogeneous[1][0] - 0.02).abs() < 1e-12
+        );
+        assert!(
+            s3.non_affine
+                .iter()
+                .flatten()
+                .all(|e| e.iter().flatten().all(|v| v.abs() < 1e-12))
+        );
+        // Nothing present: the identity.
+        assert_eq!(homogeneous_map::<D2>(&[], &[], &[]), DMat3::IDENTITY);
+    }
+
+    #[test]
+    fn the_box_map_is_the_stretch_of_each_axis() {
+        let (lo, hi) = (DVec2::new(0.0, 0.0), DVec2::new(2.0, 4.0));
+        let f = box_map::<D2>((lo, hi), (DVec2::new(0.5, 0.0), DVec2::new(2.5, 3.0)));
+        assert_eq!(f, DMat3::from_diagonal(DVec3::new(1.0, 0.75, 1.0)));
+        let f = box_map::<D3>(
+            (DVec3::ZERO, DVec3::new(1.0, 2.0, 4.0)),
+            (DVec3::ZERO, DVec3::new(1.0, 2.0, 3.0)),
+        );
+        assert_eq!(f, DMat3::from_diagonal(DVec3::new(1.0, 1.0, 0.75)));
+        // A degenerate reference keeps the length.
+        let f = box_map::<D2>((lo, lo), (lo, hi));
+        assert_eq!(f, DMat3::IDENTITY);
     }
 
     #[test]
@@ -563,10 +835,12 @@ mod tests {
             .collect();
         let eps = strain_tensors::<D2>(&pos, &current, &radius, 3.0);
         let e = eps[55].expect("interior grain has a fit");
-        assert!((e[0][0] - 0.01).abs() < 1e-12 && e[1][1].abs() < 1e-12);
+        // F = [[1.01, 0], [0.04, 1]]: E = ½(FᵀF − I) = [[(1.01² + 0.04² − 1)/2, 0.02], [0.02, 0]].
+        let exx = 0.5 * (1.01f64.powi(2) + 0.04f64.powi(2) - 1.0);
+        assert!((e[0][0] - exx).abs() < 1e-12 && e[1][1].abs() < 1e-12);
         assert!((e[0][1] - 0.02).abs() < 1e-12 && e[2][2].abs() < 1e-12);
         let g = grain_max_shear::<D2>(&pos, &current, &radius, 3.0);
-        assert!((g[55] - (0.005f64.powi(2) + 0.02f64.powi(2)).sqrt()).abs() < 1e-12);
+        assert!((g[55] - ((exx / 2.0).powi(2) + 0.02f64.powi(2)).sqrt()).abs() < 1e-12);
         // A lone grain has no fit.
         assert!(strain_tensors::<D2>(&pos[..1], &current[..1], &radius[..1], 3.0)[0].is_none());
     }
@@ -617,7 +891,8 @@ mod tests {
         let grid = strain_field::<D3>(&pos, &xz, &radius, lo, hi, 6, 3.0);
         assert_eq!(grid.plane, [0, 2]);
         assert_eq!(grid.slice_coord, Some(6.0));
-        assert!(grid.values.iter().all(|v| (v - gamma / 2.0).abs() < 1e-12));
+        let want = simple_shear_gamma_max(gamma);
+        assert!(grid.values.iter().all(|v| (v - want).abs() < 1e-12));
         // Shear in the x–y plane has no x–z component.
         let xy: Vec<DVec3> = pos
             .iter()

@@ -37,6 +37,7 @@ impl Dissolving {
         g.radius0.clone_from(&g.radius);
         p.m0_sum = g.radius.iter().map(|&r| r.powi(D::DIM as i32)).sum();
         p.ref_pos.clone_from(&g.pos);
+        p.ref_box = p.measured_box();
         p.strain_history.clear();
         p.note_strain_reference();
         p.h0 = p.height();
@@ -169,9 +170,9 @@ impl<D: Dim> Protocol<D> {
             k += 1;
             keep[k - 1]
         });
-        for (_, pos) in &mut self.strain_history {
+        for r in &mut self.strain_history {
             let mut k = 0;
-            pos.retain(|_| {
+            r.pos.retain(|_| {
                 k += 1;
                 keep[k - 1]
             });

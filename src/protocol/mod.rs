@@ -57,6 +57,18 @@ pub const RELEASE_STRESS: f64 = 0.02;
 /// How often (in steps) the equilibrium criteria are checked.
 pub const CHECK_EVERY: u64 = 50;
 
+/// A box's lower and upper corners.
+type Corners<D> = (<D as Dim>::Vector, <D as Dim>::Vector);
+
+/// A kept strain reference of a windowed strain field: the positions at the end of a stage,
+/// its mass loss and its measured box.
+#[derive(Clone, Debug)]
+pub(crate) struct StrainReference<D: Dim> {
+    pub(crate) mass_loss: f64,
+    pub(crate) pos: Vec<D::Vector>,
+    pub(crate) measured_box: Corners<D>,
+}
+
 /// The protocol driving a world.
 #[derive(Clone, Debug)]
 pub struct Protocol<D: Dim> {
@@ -78,10 +90,13 @@ pub struct Protocol<D: Dim> {
     pub stage: u64,
     /// Positions when dissolution began (for displacements and strain), by slot.
     pub ref_pos: Vec<D::Vector>,
+    /// The measured box ([`Self::measured_box`]) when dissolution began: the strain's
+    /// homogeneous deformation is the box's since then.
+    pub ref_box: (D::Vector, D::Vector),
     /// With a strain or onset window (`measure.strain_window`, `measure.onset_window` > 0):
-    /// `(mass loss, positions)` at the ends of recent stages, oldest first, reaching back the
-    /// longer window.
-    strain_history: std::collections::VecDeque<(f64, Vec<D::Vector>)>,
+    /// `(mass loss, positions, measured box)` at the ends of recent stages, oldest first,
+    /// reaching back the longer window.
+    strain_history: std::collections::VecDeque<StrainReference<D>>,
     /// Height of the packing when dissolution began (m).
     pub h0: f64,
     /// Steps of the last equilibration.
@@ -152,6 +167,7 @@ impl<D: Dim> Protocol<D> {
             state: PhaseState::Forming(Forming::default()),
             stage: 0,
             ref_pos: Vec::new(),
+            ref_box: (D::Vector::default(), D::Vector::default()),
             strain_history: Default::default(),
             h0: 0.0,
             last_equilibration_steps: 0,
@@ -215,30 +231,42 @@ impl<D: Dim> Protocol<D> {
     /// strain window the end of the latest stage at least `measure.strain_window` of mass loss
     /// ago (the oldest kept, early on).
     pub fn strain_reference(&self) -> &[D::Vector] {
-        self.reference_for(self.scene.file.measure.strain_window)
+        self.reference_for(self.scene.file.measure.strain_window).0
     }
 
-    /// The positions the incremental strain field of the band onset is measured from: the end
-    /// of the latest stage at least `measure.onset_window` of mass loss ago (the oldest kept,
-    /// early on); `None` when the onset is not measured (`onset_window = 0`).
-    pub fn onset_reference(&self) -> Option<&[D::Vector]> {
+    /// The homogeneous deformation of the strain field since [`Self::strain_reference`]: the
+    /// stretch of the measured box since then ([`crate::measure::box_map`]).
+    pub fn strain_reference_map(&self) -> glam::DMat3 {
+        let (_, then) = self.reference_for(self.scene.file.measure.strain_window);
+        crate::measure::box_map::<D>(then, self.measured_box())
+    }
+
+    /// The positions the incremental strain field of the band onset is measured from, and
+    /// the homogeneous deformation since then: the end of the latest stage at least
+    /// `measure.onset_window` of mass loss ago (the oldest kept, early on); `None` when the
+    /// onset is not measured (`onset_window = 0`).
+    pub fn onset_reference(&self) -> Option<(&[D::Vector], glam::DMat3)> {
         let w = self.scene.file.measure.onset_window;
-        (w > 0.0).then(|| self.reference_for(w))
+        (w > 0.0).then(|| {
+            let (pos, then) = self.reference_for(w);
+            (pos, crate::measure::box_map::<D>(then, self.measured_box()))
+        })
     }
 
-    /// The latest kept positions at least `window` of mass loss back (the oldest kept if none
-    /// is that old); with no window, the positions when dissolution began.
-    fn reference_for(&self, window: f64) -> &[D::Vector] {
+    /// The latest kept positions (and measured box) at least `window` of mass loss back (the
+    /// oldest kept if none is that old); with no window, those when dissolution began.
+    fn reference_for(&self, window: f64) -> (&[D::Vector], Corners<D>) {
+        let start = (self.ref_pos.as_slice(), self.ref_box);
         if window <= 0.0 {
-            return self.ref_pos.as_slice();
+            return start;
         }
         let ml = self.mass_loss();
         self.strain_history
             .iter()
             .rev()
-            .find(|(m, _)| *m <= ml - window)
+            .find(|r| r.mass_loss <= ml - window)
             .or_else(|| self.strain_history.front())
-            .map_or(self.ref_pos.as_slice(), |(_, pos)| pos.as_slice())
+            .map_or(start, |r| (r.pos.as_slice(), r.measured_box))
     }
 
     /// Keep the current positions for the strain and onset windows and drop the ones they no
@@ -250,12 +278,16 @@ impl<D: Dim> Protocol<D> {
             return;
         }
         let ml = self.mass_loss();
-        self.strain_history
-            .push_back((ml, self.world.grains.pos.clone()));
+        let measured_box = self.measured_box();
+        self.strain_history.push_back(StrainReference {
+            mass_loss: ml,
+            pos: self.world.grains.pos.clone(),
+            measured_box,
+        });
         while self
             .strain_history
             .get(1)
-            .is_some_and(|(m, _)| *m <= ml - window)
+            .is_some_and(|r| r.mass_loss <= ml - window)
         {
             self.strain_history.pop_front();
         }

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use super::dissolving::Dissolving;
 use super::gauge::Gauge;
 use super::phase::{Phase, PhaseState};
-use super::{Boundary, Protocol, StagePeaks};
+use super::{Boundary, Protocol, StagePeaks, StrainReference};
 use crate::math::Dim;
 use crate::scene::{Scene, build_world};
 use crate::world::{WorldState, flatten, unflatten};
@@ -39,7 +39,10 @@ pub struct ProtocolState {
     boundary: Boundary,
     stage: u64,
     ref_pos: Vec<f64>,
-    strain_history: Vec<(f64, Vec<f64>)>,
+    /// The measured box when dissolution began, `[lo, hi]` flattened.
+    ref_box: Vec<f64>,
+    /// `(mass loss, positions, measured box)` of the kept strain references.
+    strain_history: Vec<(f64, Vec<f64>, Vec<f64>)>,
     h0: f64,
     last_equilibration_steps: u64,
     capped_stages: u64,
@@ -98,10 +101,14 @@ impl<D: Dim> Protocol<D> {
             boundary: self.boundary,
             stage: self.stage,
             ref_pos: flatten::<D>(&self.ref_pos),
+            ref_box: flatten::<D>(&[self.ref_box.0, self.ref_box.1]),
             strain_history: self
                 .strain_history
                 .iter()
-                .map(|(m, pos)| (*m, flatten::<D>(pos)))
+                .map(|r| {
+                    let b = flatten::<D>(&[r.measured_box.0, r.measured_box.1]);
+                    (r.mass_loss, flatten::<D>(&r.pos), b)
+                })
                 .collect(),
             h0: self.h0,
             last_equilibration_steps: self.last_equilibration_steps,
@@ -134,11 +141,22 @@ impl<D: Dim> Protocol<D> {
         let bad = || "its reference positions do not match its grains (a damaged checkpoint)";
         let positions = |v: &[f64]| unflatten::<D>(v).filter(|x| x.len() == n).ok_or_else(bad);
         p.ref_pos = positions(&state.ref_pos)?;
+        let corners = |v: &[f64]| match unflatten::<D>(v).as_deref() {
+            Some(&[lo, hi]) => Ok((lo, hi)),
+            _ => Err("its reference box is not two corners (a damaged checkpoint)"),
+        };
+        p.ref_box = corners(&state.ref_box)?;
         p.strain_history = state
             .strain_history
             .iter()
-            .map(|(m, pos)| positions(pos).map(|x| (*m, x)))
-            .collect::<Result<VecDeque<_>, _>>()?;
+            .map(|(m, pos, b)| {
+                Ok(StrainReference {
+                    mass_loss: *m,
+                    pos: positions(pos)?,
+                    measured_box: corners(b)?,
+                })
+            })
+            .collect::<Result<VecDeque<_>, &str>>()?;
         p.gravity = unflatten::<D>(&state.gravity)
             .and_then(|g| g.first().copied())
             .ok_or_else(bad)?;

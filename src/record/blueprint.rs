@@ -52,13 +52,27 @@ fn spatial_2d(cfg: &RecordConfig) -> Vec<ContainerLike> {
             c.push(format!("/{}/**", guide_paths::BANDS));
         }
         c.extend(overlays(cfg));
-        let name = if cfg.strain { "strain" } else { "displacement" };
-        cols.push(
-            Spatial2DView::new(name)
+        let name = if cfg.strain {
+            "non-affine strain"
+        } else {
+            "displacement"
+        };
+        let view: ContainerLike = Spatial2DView::new(name)
+            .with_origin("/")
+            .with_contents(c)
+            .into();
+        if cfg.strain {
+            // The total strain (the homogeneous compaction included) as a second tab.
+            let mut t = vec![abs(paths::STRAIN_TOTAL)];
+            t.extend(overlays(cfg));
+            let total = Spatial2DView::new("total strain")
                 .with_origin("/")
-                .with_contents(c)
-                .into(),
-        );
+                .with_contents(t)
+                .into();
+            cols.push(Tabs::new(vec![view, total]).into());
+        } else {
+            cols.push(view);
+        }
     }
     cols
 }
@@ -73,7 +87,21 @@ fn spatial_3d(cfg: &RecordConfig) -> Vec<ContainerLike> {
                 .with_contents(c),
         )
     };
-    let mut tabs = vec![view("grains", paths::GRAINS)];
+    // The cut-away slab first: the interior, where a band would be, with the band planes.
+    let mut slab = vec![abs(paths::SLAB_GRAINS)];
+    if cfg.force_chains {
+        slab.push(abs(paths::SLAB_CHAINS));
+    }
+    if cfg.strain {
+        slab.push(format!("/{}/**", guide_paths::BANDS));
+    }
+    slab.extend(overlays(cfg));
+    let mut tabs = vec![ContainerLike::from(
+        Spatial3DView::new("interior (mid-plane slab)")
+            .with_origin(abs(paths::WORLD))
+            .with_contents(slab),
+    )];
+    tabs.push(view("grains", paths::GRAINS));
     if cfg.force_chains {
         tabs.push(view("force chains", paths::FORCE_CHAINS));
     }
@@ -83,10 +111,19 @@ fn spatial_3d(cfg: &RecordConfig) -> Vec<ContainerLike> {
     let mut cols: Vec<ContainerLike> = vec![Tabs::new(tabs).into()];
     if cfg.strain {
         // In the image's own frame: the slice upright, in pixels.
+        let slice = |name: &str, path: &str| {
+            ContainerLike::from(Spatial2DView::new(name).with_origin(abs(path)))
+        };
         cols.push(
-            Spatial2DView::new("strain (mid-plane slice)")
-                .with_origin(abs(paths::STRAIN))
-                .into(),
+            Tabs::new(vec![
+                slice("non-affine strain, x–z mid-plane", paths::STRAIN),
+                slice(
+                    "non-affine strain, y–z mid-plane",
+                    &format!("{}/yz", paths::STRAIN_SLICES),
+                ),
+                slice("total strain, x–z mid-plane", paths::STRAIN_TOTAL),
+            ])
+            .into(),
         );
     }
     cols

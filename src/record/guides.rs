@@ -6,9 +6,11 @@
 //! | `/plots/k0/k_active` | `Scalars` | Rankine's active ratio K_active = (1 − sin φ)/(1 + sin φ), drawn on the K0 plot |
 //! | `/world/bands/lines` | `LineStrips2D` | each detected band's mid-line over its length, labelled with its angle and the way it rises |
 //! | `/world/bands/regions` | `Image` (RGBA) + `Transform3D` | the band (cyan) and wedge (pale green) regions, shaded over the strain map |
+//! | `/world/bands/planes` | `Mesh3D` | 3D: each band plane where it cuts the box, translucent ([`super::planes`]) |
+//! | `/world/bands/outlines` | `LineStrips3D` | 3D: their outlines, labelled with the dip and the way they rise |
 //!
-//! Bands and regions are 2D only (a 3D band is a surface the mid-plane slice may not cut); a
-//! stage without a band clears `/world/bands`, so lines of an earlier stage do not linger.
+//! Lines and regions are 2D, planes 3D; a stage without a band clears `/world/bands`, so the
+//! bands of an earlier stage do not linger.
 
 use rerun::RecordingStream;
 use rerun::components::Radius;
@@ -41,6 +43,10 @@ pub mod guide_paths {
     pub const BAND_LINES: &str = "world/bands/lines";
     /// Band and wedge regions, an image over the strain map.
     pub const BAND_REGIONS: &str = "world/bands/regions";
+    /// 3D: the band planes where they cut the box.
+    pub const BAND_PLANES: &str = "world/bands/planes";
+    /// 3D: their outlines, labelled.
+    pub const BAND_OUTLINES: &str = "world/bands/outlines";
     /// K_active on the K0 plot.
     pub const K_ACTIVE: &str = "plots/k0/k_active";
 }
@@ -218,6 +224,8 @@ pub struct Guides<'a> {
     pub k_active: Option<f64>,
     /// The band overlays of a 2D stage whose strain field was measured.
     pub bands: Option<BandOverlay<'a>>,
+    /// The band planes of a 3D stage whose strain field was measured.
+    pub planes: Option<super::planes::BandPlanes<'a>>,
 }
 
 /// Log the explanation (markdown) at the current time.

@@ -56,9 +56,14 @@ pub(super) fn markdown(cfg: &RecordConfig, st: &State) -> String {
     if cfg.strain {
         let _ = writeln!(
             md,
-            "**Strain** (`/world/strain`): maximum shear strain since dissolution began, magma \
-             from 0 (black) to {} (pale yellow), fixed for the run; transparent where no grain. \
-             In 3D a slice through the middle of the sample.\n",
+            "**Strain** (`/world/strain`): maximum shear of the non-affine strain since \
+             dissolution began (each neighbourhood's Green–Lagrange strain relative to the \
+             packing's homogeneous deformation: what the band search reads), magma from 0 \
+             (black) to {} (pale yellow), fixed for the run; transparent where no grain. \
+             `/world/strain_total` beside it is the total strain, the uniform compaction \
+             included. In 3D slices through the middle of the sample (x–z, and y–z under \
+             `/world/strain_slices/yz`), and the interior view shows a slab of grains three \
+             thick through the middle (`/world/slab`) with each band plane where it cuts the box.\n",
             cfg.strain_range
         );
     }

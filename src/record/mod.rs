@@ -16,7 +16,10 @@
 //! | `/world` | `Transform3D` (2D) / `ViewCoordinates` (3D), static | the frame: y flipped to point up in 2D views, z up in 3D |
 //! | `/world/grains` | `Points2D` / `Points3D` + `AnyValues` | true radii, coloured by [`ColorBy`]; per grain `id`, `sum_fn_n` (ΣF_N, N) and `r_over_r0`, shown on hover |
 //! | `/world/force_chains` | `LineStrips2D` / `LineStrips3D` | one segment per loaded contact, half-width ∝ F_N |
-//! | `/world/strain` | `Image` (RGBA) + `Transform3D` | max shear strain, placed over the grains (mid-plane slice in 3D) |
+//! | `/world/strain` | `Image` (RGBA) + `Transform3D` | max shear of the non-affine strain (the band search's field), placed over the grains (mid-plane slice in 3D) |
+//! | `/world/slab/grains`, `/world/slab/force_chains` | `Points3D`, `LineStrips3D` | 3D: the grains and chains of a slab three grains thick through the box's middle (x–z), so the interior shows |
+//! | `/world/strain_slices/yz` | `Image` (RGBA) + `Transform3D` | 3D: the non-affine strain in the mid y–z plane |
+//! | `/world/strain_total` | `Image` (RGBA) + `Transform3D` | max shear of the total strain, the homogeneous compaction included, in the same place |
 //! | `/world/walls` | `LineStrips2D` / `LineStrips3D` | one line (2D) or rectangle (3D) per present wall |
 //! | `/world/displacement` | `Arrows2D` / `Arrows3D` | from the position when dissolution began |
 //! | `/world/circles` | `Ellipses2D` / `Ellipsoids3D` | measurement circles (spheres) |
@@ -42,6 +45,7 @@ pub mod guides;
 mod legend;
 mod live;
 pub mod picture;
+pub mod planes;
 mod recorder;
 mod world;
 
@@ -51,6 +55,7 @@ pub use colormap::{Colormap, MAGMA, REDS, VIRIDIS, positive_quantile};
 pub use config::{ChainThreshold, ColorBy, DumpFormat, RecordConfig};
 pub use guides::{BandOverlay, Guides, guide_paths, k_active, phi_from_k};
 pub use live::{DEFAULT_CONNECT_URL, DEFAULT_SERVE_PORT, Live, LiveSink};
+pub use planes::BandPlanes;
 pub use recorder::{ColorRanges, EventLevel, Recorder, SetupData, StageData};
 
 /// Entity paths of the recording (without the leading `/`).
@@ -61,8 +66,16 @@ pub mod paths {
     pub const GRAINS: &str = "world/grains";
     /// Force chains.
     pub const FORCE_CHAINS: &str = "world/force_chains";
-    /// The strain image.
+    /// The non-affine strain image (what the band search reads).
     pub const STRAIN: &str = "world/strain";
+    /// The total strain image (the homogeneous compaction included).
+    pub const STRAIN_TOTAL: &str = "world/strain_total";
+    /// 3D: the grains of the cut-away slab through the box's middle.
+    pub const SLAB_GRAINS: &str = "world/slab/grains";
+    /// 3D: the force chains within that slab.
+    pub const SLAB_CHAINS: &str = "world/slab/force_chains";
+    /// 3D: further strain slices (`yz`: the mid y–z plane).
+    pub const STRAIN_SLICES: &str = "world/strain_slices";
     /// Walls.
     pub const WALLS: &str = "world/walls";
     /// Displacement arrows.

@@ -71,8 +71,12 @@ pub struct StageData<'a, D: Dim> {
     pub contacts: &'a [GrainContact<D>],
     /// Positions when dissolution began, same slots as `grains` (for the displacement arrows).
     pub ref_pos: Option<&'a [D::Vector]>,
-    /// The max-shear-strain grid, if computed this stage.
+    /// The non-affine max-shear-strain grid, if computed this stage.
     pub strain: Option<&'a StrainGrid>,
+    /// The total max-shear-strain grid, if computed this stage.
+    pub strain_total: Option<&'a StrainGrid>,
+    /// 3D: the non-affine grid of the mid y–z plane, if computed this stage.
+    pub strain_yz: Option<&'a StrainGrid>,
     /// Measurement circles (spheres in 3D): centre and radius (m).
     pub circles: &'a [(D::Vector, f64)],
     /// Scalars, logged as `/plots/<name>`.
@@ -378,7 +382,18 @@ impl Recorder {
         if cfg.strain
             && let Some(grid) = s.strain
         {
-            world::log_strain::<D>(rec, cfg, grid)?;
+            world::log_strain::<D>(rec, cfg, grid, paths::STRAIN)?;
+        }
+        if cfg.strain
+            && let Some(grid) = s.strain_total
+        {
+            world::log_strain::<D>(rec, cfg, grid, paths::STRAIN_TOTAL)?;
+        }
+        if cfg.strain
+            && let Some(grid) = s.strain_yz
+        {
+            let path = format!("{}/yz", paths::STRAIN_SLICES);
+            world::log_strain::<D>(rec, cfg, grid, &path)?;
         }
         if cfg.displacement
             && let Some(ref_pos) = s.ref_pos
@@ -442,6 +457,11 @@ impl Recorder {
             && st.dim == Some(2)
         {
             guides::log_bands(&self.rec, o)?;
+        }
+        if let Some(o) = &g.planes
+            && st.dim == Some(3)
+        {
+            super::planes::log_planes(&self.rec, o)?;
         }
         Ok(())
     }

@@ -153,12 +153,53 @@ pub(super) fn log_grains<D: Dim>(
             .with_draw_order(ORDER_GRAINS);
         log(&pts)?;
     } else {
+        let slab = Slab::of(s);
+        let keep: Vec<usize> = (0..g.len())
+            .filter(|&k| g.radius[k] > 0.0 && slab.holds::<D>(g.pos[k]))
+            .collect();
+        rec.log(
+            paths::SLAB_GRAINS,
+            &rerun::Points3D::new(keep.iter().map(|&k| p3::<D>(g.pos[k])))
+                .with_radii(keep.iter().map(|&k| g.radius[k] as f32))
+                .with_colors(keep.iter().map(|&k| colors[k])),
+        )?;
         let pts = rerun::Points3D::new(g.pos.iter().map(|&p| p3::<D>(p)))
             .with_radii(radii)
             .with_colors(colors);
         log(&pts)?;
     }
     Ok(())
+}
+
+/// Half the thickness of the 3D cut-away slab, in mean diameters: three grains thick, so that
+/// its force chains run within it.
+pub const SLAB_HALF_DIAMETERS: f64 = 1.5;
+
+/// The 3D cut-away: the slab of grains whose centres lie within [`SLAB_HALF_DIAMETERS`] mean
+/// diameters of the box's mid-plane `y = (lo.y + hi.y)/2` (an x–z section through the middle,
+/// where the strain map's mid-plane slice is).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Slab {
+    mid: f64,
+    half: f64,
+}
+
+impl Slab {
+    pub(super) fn of<D: Dim>(s: &StageData<'_, D>) -> Self {
+        let (lo, hi) = (D::to_xyz(s.bounds.0), D::to_xyz(s.bounds.1));
+        let r = &s.grains.radius;
+        let present = r.iter().filter(|&&r| r > 0.0);
+        let (sum, n) = present.fold((0.0, 0usize), |(a, n), &r| (a + r, n + 1));
+        let mean_d = 2.0 * sum / n.max(1) as f64;
+        Self {
+            mid: 0.5 * (lo[1] + hi[1]),
+            half: SLAB_HALF_DIAMETERS * mean_d,
+        }
+    }
+
+    pub(super) fn holds<D: Dim>(&self, p: D::Vector) -> bool {
+        (D::to_xyz(p)[1] - self.mid).abs() <= self.half
+    }
 }
 
 /// Each grain's stable `id` (UInt32), `sum_fn_n` (ΣF_N in N) and `r_over_r0` (R/R0), as extra
@@ -225,6 +266,20 @@ pub(super) fn log_chains<D: Dim>(
             .with_draw_order(ORDER_CHAINS);
         rec.log(paths::FORCE_CHAINS, &arch)?;
     } else {
+        let slab = Slab::of(s);
+        let inside: Vec<usize> = (0..ends.len())
+            .filter(|&k| slab.holds::<D>(ends[k].0) && slab.holds::<D>(ends[k].1))
+            .collect();
+        rec.log(
+            paths::SLAB_CHAINS,
+            &rerun::LineStrips3D::new(
+                inside
+                    .iter()
+                    .map(|&k| [p3::<D>(ends[k].0), p3::<D>(ends[k].1)]),
+            )
+            .with_radii(inside.iter().map(|&k| radii[k]))
+            .with_colors(inside.iter().map(|&k| colors[k])),
+        )?;
         let strips = ends.iter().map(|&(a, b)| [p3::<D>(a), p3::<D>(b)]);
         let arch = rerun::LineStrips3D::new(strips)
             .with_radii(radii)
@@ -283,7 +338,7 @@ pub(super) fn log_walls<D: Dim>(rec: &RecordingStream, s: &StageData<'_, D>) -> 
     Ok(())
 }
 
-/// `/world/strain`: the grid as an RGBA image (magma over `0..strain_range`, transparent where
+/// `/world/strain` (or `/world/strain_total`: `path`): the grid as an RGBA image (magma over `0..strain_range`, transparent where
 /// no grain) with a `Transform3D` taking pixels to metres.
 ///
 /// The image's top row is the grid's highest row (images run top-down), and the transform maps
@@ -294,6 +349,7 @@ pub(super) fn log_strain<D: Dim>(
     rec: &RecordingStream,
     cfg: &RecordConfig,
     grid: &StrainGrid,
+    path: &str,
 ) -> Result<()> {
     let (nx, ny) = (grid.nx, grid.ny);
     if nx == 0 || ny == 0 || grid.values.len() != nx * ny {
@@ -342,10 +398,10 @@ pub(super) fn log_strain<D: Dim>(
         + axis(a1, grid.origin[1] + grid.cell[1] * ny as f64)
         + axis(normal, grid.slice_coord.unwrap_or(0.0));
     rec.log(
-        paths::STRAIN,
+        path,
         &rerun::Transform3D::from_translation_mat3x3(translation, mat),
     )?;
-    rec.log(paths::STRAIN, &rerun::Image::from_rgba32(rgba, [w, h]))?;
+    rec.log(path, &rerun::Image::from_rgba32(rgba, [w, h]))?;
     Ok(())
 }
 

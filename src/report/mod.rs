@@ -208,8 +208,12 @@ pub struct StageReport<D: Dim> {
     pub metrics: StageMetrics,
     /// Grain–grain contacts, virtual ones included.
     pub contacts: Vec<GrainContact<D>>,
-    /// The strain field, when wanted.
+    /// The non-affine shear strain map (what the band search reads), when wanted.
     pub strain: Option<StrainGrid>,
+    /// The total shear strain map (the homogeneous compaction included), beside `strain`.
+    pub strain_total: Option<StrainGrid>,
+    /// 3D: the non-affine map in the mid y–z plane (`strain` is the mid x–z plane).
+    pub strain_yz: Option<StrainGrid>,
     /// Shear bands found in it.
     pub band: Option<BandReport>,
     /// Every band found, strongest first.
@@ -346,6 +350,10 @@ impl<D: Dim> StageReport<D> {
         };
         let band_started = std::time::Instant::now();
         let (strain, band, bands, onset) = measure_bands(p, &mut m, &contacts, wants, mean_d);
+        let (strain, strain_total, strain_yz) = match strain {
+            Some(m) => (Some(m.strain), Some(m.total), m.yz),
+            None => (None, None, None),
+        };
         let band_seconds = band_started.elapsed().as_secs_f64();
         let (radius_hist, force_hist) = if wants.histograms {
             let r_max = g.radius0.iter().copied().fold(0.0, f64::max);
@@ -370,6 +378,8 @@ impl<D: Dim> StageReport<D> {
             metrics: m,
             contacts,
             strain,
+            strain_total,
+            strain_yz,
             band,
             bands,
             onset,
@@ -383,9 +393,16 @@ impl<D: Dim> StageReport<D> {
     }
 }
 
-/// What [`measure_bands`] gives: the strain map, the bands' report and list, the onset report.
+/// The strain maps of a stage.
+struct StrainMaps {
+    strain: StrainGrid,
+    total: StrainGrid,
+    yz: Option<StrainGrid>,
+}
+
+/// What [`measure_bands`] gives: the strain maps, the bands' report and list, the onset report.
 type BandParts = (
-    Option<StrainGrid>,
+    Option<StrainMaps>,
     Option<BandReport>,
     Vec<Band>,
     Option<BandReport>,
@@ -404,26 +421,33 @@ fn measure_bands<D: Dim>(
     let g = &p.world.grains;
     let n = g.len();
     let (lo, hi) = p.measured_box();
-    let fit = measure::STRAIN_FIT_DIAMETERS;
+    let fit = measure::strain_fit_diameters(D::DIM);
     let opts = measure::BandOptions::default();
     let reference = p.strain_reference();
+    let cells = wants.strain_cells.max(8);
     // The field since the strain reference (map, bands and their regions) and the onset
     // window's field are independent: measured side by side on the run's threads.
     let main_field = || {
         if !(wants.strain && reference.len() == n && n > 0) {
             return None;
         }
-        // One fit of the per-grain tensors serves the map and the band search.
-        let eps = measure::strain_tensors::<D>(reference, &g.pos, &g.radius, fit * mean_d);
-        let strain = measure::strain_field_of::<D>(
-            &eps,
-            &g.pos,
-            &g.radius,
-            (lo, hi),
-            wants.strain_cells.max(8),
-            fit * mean_d,
-        );
-        let bands = measure::find_bands::<D>(&g.pos, &eps, lo, hi, mean_d, &opts);
+        // One fit of the per-grain maps serves both maps and the band search, which reads the
+        // non-affine strain (the deformation relative to the packing's homogeneous one).
+        let fh = p.strain_reference_map();
+        let eps = measure::grain_strains::<D>(reference, &g.pos, &g.radius, fit * mean_d, fh);
+        let map = |t: &[Option<measure::Tensor3>]| {
+            measure::strain_field_of::<D>(t, &g.pos, &g.radius, (lo, hi), cells, fit * mean_d)
+        };
+        let strain = map(&eps.non_affine);
+        let total = map(&eps.total);
+        // 3D: the mid y–z plane too (the x–z mid-plane is `strain`).
+        let yz = (D::DIM == 3).then(|| {
+            let slice = (0, 0.5);
+            let nb = fit * mean_d;
+            let (e, r) = (&eps.non_affine, &g.radius);
+            measure::strain_slice_of::<D>(e, &g.pos, r, (lo, hi), cells, nb, slice)
+        });
+        let bands = measure::find_bands::<D>(&g.pos, &eps.non_affine, lo, hi, mean_d, &opts);
         let stats = measure::bands::regions::region_stats::<D>(
             &g.pos,
             &g.radius,
@@ -432,19 +456,20 @@ fn measure_bands<D: Dim>(
             &bands,
             mean_d,
         );
-        Some((strain, bands, stats))
+        Some((StrainMaps { strain, total, yz }, bands, stats))
     };
     let onset_field = || {
         p.onset_reference()
-            .filter(|r| wants.onset && r.len() == n && n > 0)
-            .map(|r| {
-                let eps = measure::strain_tensors::<D>(r, &g.pos, &g.radius, fit * mean_d);
+            .filter(|(r, _)| wants.onset && r.len() == n && n > 0)
+            .map(|(r, fh)| {
+                let nb = fit * mean_d;
+                let eps = measure::non_affine_tensors::<D>(r, &g.pos, &g.radius, nb, fh);
                 measure::bands::bands_and_localisation::<D>(&g.pos, &eps, lo, hi, mean_d, &opts)
             })
     };
     let (main, onset) = rayon::join(main_field, onset_field);
     let (mut strain, mut band, mut bands) = (None, None, Vec::new());
-    if let Some((grid, found, stats)) = main {
+    if let Some((maps, found, stats)) = main {
         let report = BandReport::of(&found);
         m.band_detected = report.detected;
         m.band_count = report.bands;
@@ -458,7 +483,7 @@ fn measure_bands<D: Dim>(
         m.wedge_porosity = stats.wedge_porosity;
         m.band_coordination = stats.band_coordination;
         m.wedge_coordination = stats.wedge_coordination;
-        strain = Some(grid);
+        strain = Some(maps);
         band = Some(report);
         bands = found;
     }

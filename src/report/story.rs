@@ -24,7 +24,7 @@ use std::fmt::Write as _;
 use super::{StageReport, Summary};
 use crate::math::Dim;
 use crate::protocol::{Boundary, Phase, Protocol};
-use crate::record::{BandOverlay, Guides, Recorder, Result, k_active, phi_from_k};
+use crate::record::{BandOverlay, BandPlanes, Guides, Recorder, Result, k_active, phi_from_k};
 
 /// Mass loss past the running K0 minimum before it counts as reached.
 pub const MIN_PASSED_MASS: f64 = 0.01;
@@ -160,11 +160,11 @@ fn band_text<D: Dim>(
     let window = p.scene.file.measure.strain_window;
     let field = if window > 0.0 {
         format!(
-            "the strain map shows the shear of the last {:.0} % of mass loss",
+            "the strain map shows the non-affine shear of the last {:.0} % of mass loss",
             window * 100.0
         )
     } else {
-        "the strain map shows the shear since dissolution began".to_owned()
+        "the strain map shows the non-affine shear since dissolution began (the uniform compaction taken out)".to_owned()
     };
     let Some(strongest) = r.bands.first() else {
         let sb = &s.shear_band;
@@ -277,9 +277,15 @@ pub fn log_stage<D: Dim>(
         hi: [hi[0], hi[1]],
         wall_layer: mean_d,
     });
+    let planes = (D::DIM == 3 && r.band.is_some()).then_some(BandPlanes {
+        bands: &r.bands,
+        lo,
+        hi,
+    });
     rec.log_guides(&Guides {
         story: &story,
         k_active: k_active_level(p),
         bands,
+        planes,
     })
 }

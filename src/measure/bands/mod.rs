@@ -1,10 +1,14 @@
 //! Shear bands: zones of concentrated shear strain, measured on the per-grain strain itself.
 //!
-//! **Input.** The strain tensor of every grain ([`strain_tensors`](super::strain_tensors)) at
-//! its current position. The search runs on its maximum shear strain (in 2D the in-plane
-//! γmax, in 3D (ε₁ − ε₃)/2 of the full tensor); the widths are read on the shear strain
-//! resolved on the band, `tᵀ ε n` (linear in the strain, so a zone's edges sit at half its
-//! excess, where γmax, a norm, puts them inside the zone).
+//! **Input.** The *non-affine* strain tensor of every grain
+//! ([`grain_strains`](super::grain_strains)): the Green–Lagrange strain of its fitted map
+//! relative to the packing's homogeneous deformation, so that the uniform one-dimensional
+//! compaction of a zero-lateral-strain box (γmax ≈ ε_v/2 of the total strain) does not raise
+//! the background a band must stand out of. The search runs on its maximum shear strain (in 2D
+//! the in-plane γmax, in 3D (ε₁ − ε₃)/2 of the full tensor); the widths are read on the shear
+//! strain resolved on the band, `tᵀ ε n` (linear in the strain, so a zone's edges sit at half
+//! its excess, where γmax, a norm, puts them inside the zone), and a band must carry
+//! [`BandOptions::min_resolved_fraction`] of its excess in that resolved shear.
 //! Grains within [`BandOptions::wall_layer_grains`] mean diameters of a wall are left out:
 //! their fit neighbourhood is one-sided.
 //!
@@ -55,6 +59,10 @@ pub struct BandOptions {
     pub min_excess: f64,
     /// Lines holding less than this fraction of the points of a full line are not read.
     pub min_line_fraction: f64,
+    /// A peak's excess in the shear resolved on the band (`tᵀ ε n`), relative to its excess in
+    /// the maximum shear: a shear band shears along itself (simple shear parallel to it gives
+    /// 1; a dilatant band with dilation angle ψ, cos ψ), a layer of normal strain does not (0).
+    pub min_resolved_fraction: f64,
     /// Minimum length along the band, as a fraction of the box's shorter side.
     pub min_length_fraction: f64,
     /// Minimum full width at half maximum, in mean diameters.
@@ -77,8 +85,9 @@ impl Default for BandOptions {
             min_significance: 4.0,
             min_excess: 1e-4,
             min_line_fraction: 0.2,
+            min_resolved_fraction: 0.5,
             min_length_fraction: 1.0 / 3.0,
-            min_thickness_grains: 1.0,
+            min_thickness_grains: 2.0,
             max_thickness_fraction: 0.75,
             wall_layer_grains: 0.0,
             max_bands: 8,
@@ -228,8 +237,9 @@ pub fn find_bands<D: Dim>(
 
 /// How far the strain has localised, whether or not a band passes [`find_bands`]' tests: the
 /// excess of the highest line of the sharpest profile over the profile's background (its 25th
-/// percentile), relative to the background. A uniform field with grain-scale noise reads near
-/// 0 (0.04 in `tests/bands.rs`); a band is accepted from [`BandOptions::min_contrast`] (0.5) on.
+/// percentile), relative to the background. On the non-affine strain the background of a
+/// uniform field is its noise floor, and a uniform field with grain-scale noise reads about 2
+/// (its edge lines, of one-sided fits; `tests/bands.rs`); a band reads tens.
 /// NaN with too few points.
 pub fn localisation_index<D: Dim>(
     pos: &[D::Vector],

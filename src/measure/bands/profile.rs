@@ -222,6 +222,12 @@ fn valid_bins(pr: &Profile, min_fraction: f64) -> Vec<bool> {
 }
 
 /// The orientation score: between-line sum of squares less what noise would give.
+///
+/// Each line weighs by its number of points. Counting every line once instead (so that the
+/// long diagonals of a square section would not outweigh the lines along a band) was tried and
+/// dropped: in an X of conjugate bands it makes the broad hump of the crossing, seen nearly
+/// vertically, outscore either band. The orientation bias of the weighting is taken out after
+/// the scan instead, by [`refine_strip`] over ± [`STRIP_SPAN_DEG`].
 fn score(pr: &Profile, valid: impl Fn(usize) -> bool) -> f64 {
     let (mut w, mut s, mut between, mut within, mut nb) = (0.0, 0.0, 0.0, 0.0, 0usize);
     for (b, &[bw, bwv, bwvv]) in pr.bins.iter().enumerate() {
@@ -325,7 +331,7 @@ fn refine_scored(
     best
 }
 
-/// Refine θ within ± 3° by the sharpest two-level split: for each θ, the γmax of the points
+/// Refine θ within ± [`STRIP_SPAN_DEG`] by the sharpest two-level split: for each θ, the γmax of the points
 /// within the band's half-maximum strip and those outside it are each replaced by their mean, and
 /// the θ leaving the least squared residual wins. A free profile adapts to the short lines at
 /// the corners of a small box (which biases the profile's variance towards the diagonal); a
@@ -339,7 +345,8 @@ pub(super) fn refine_strip(
     opts: &BandOptions,
 ) -> (f64, Option<Line>) {
     let fine = 0.1f64.to_radians();
-    let tried: Vec<Option<(f64, f64, Line)>> = (-30..=30)
+    let k = (STRIP_SPAN_DEG / 0.1).round() as i64;
+    let tried: Vec<Option<(f64, f64, Line)>> = (-k..=k)
         .into_par_iter()
         .map(|i| {
             let t = (theta + i as f64 * fine).rem_euclid(PI);
@@ -368,6 +375,11 @@ pub(super) fn refine_strip(
     }
     (best.0, best.2)
 }
+
+/// The half-span of [`refine_strip`]'s scan (deg): wide enough to recover the orientation of
+/// a band filling most of a small box, whose profile's sharpest orientation the few grains
+/// outside it pull by several degrees; narrow enough to stay clear of the conjugate set.
+pub(super) const STRIP_SPAN_DEG: f64 = 8.0;
 
 /// Quantile `q` of the values.
 fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
@@ -474,8 +486,15 @@ pub(super) fn line_at(
             .map(|&k| sec.resolved(k, t, nrm))
             .collect();
         let tau = profile_of(sec, theta, h, &resolved);
-        let widths = resolved_widths(&tau, &valid, (l, r)).unwrap_or((l, r, vl, vr));
-        let (l, r, vl, vr) = widths;
+        // A shear band is shear along itself: its excess in the shear resolved on it must carry
+        // a good part of its excess in the maximum shear. A layer of normal strain (a depth
+        // gradient under a free surface, read along the horizontal) has none.
+        let Some((l, r, vl, vr, tau_excess)) = resolved_widths(&tau, &valid, (l, r)) else {
+            continue;
+        };
+        if tau_excess < opts.min_resolved_fraction * excess {
+            continue;
+        }
         let offset = pr.s_min + 0.5 * (l + r) * h;
         let mut line = Line {
             theta,
@@ -495,12 +514,13 @@ pub(super) fn line_at(
 
 /// The half-maximum and background crossings `(l, r, vl, vr)` (in bins) of the resolved
 /// shear profile `tau`, its sign chosen so the band's excess is positive, its peak the
-/// highest bin within the γmax half-maximum bins `[l, r]`.
+/// highest bin within the γmax half-maximum bins `[l, r]`; and that peak's excess over the
+/// resolved profile's background.
 fn resolved_widths(
     tau: &Profile,
     valid: &[bool],
     (l, r): (f64, f64),
-) -> Option<(f64, f64, f64, f64)> {
+) -> Option<(f64, f64, f64, f64, f64)> {
     let raw: Vec<Option<f64>> = (0..tau.len())
         .map(|b| (valid.get(b) == Some(&true) && tau.w(b) > 0.0).then(|| tau.mean(b)))
         .collect();
@@ -526,7 +546,7 @@ fn resolved_widths(
     let (l, r) = (crossing(&p, peak, -1, half)?, crossing(&p, peak, 1, half)?);
     let vl = crossing(&p, peak, -1, tenth).unwrap_or(l);
     let vr = crossing(&p, peak, 1, tenth).unwrap_or(r);
-    Some((l, r, vl, vr))
+    Some((l, r, vl, vr, excess))
 }
 
 /// The longest run along the band (its half-maximum strip) where the strain, averaged over
