@@ -273,6 +273,7 @@ size = [0.02, 0.02]
             ("protocol.hr=1.5", "protocol.hr"),
             ("grains.r_min=1e-3", "grains.r_max"),
             ("grains.count=100000", "grains.count"),
+            ("grains.count=0", "grains.count"),
             ("dim=4", "dim"),
             ("box.open=[\"roof\"]", "box.open"),
         ] {
@@ -299,5 +300,35 @@ size = [0.02, 0.02]
             e.to_string().contains("beta") || e.to_string().contains("float"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_scene_that_cannot_run_names_its_key() {
+        let list = |grains: &str| {
+            MIN.replace(
+                "source = \"generate\"\ncount = 50\nr_min = 0.4e-3\nr_max = 0.6e-3",
+                &format!("source = \"list\"\nlist = [{grains}]"),
+            )
+        };
+        let e = load(&list(""), &[]).expect_err("no grains");
+        assert_eq!(e.key, "grains.list", "{e}");
+        assert!(e.message.contains("no grains"), "{e}");
+        let outside = "{ pos = [0.03, 0.01], r = 1e-3 }, { pos = [0.01, -0.01], r = 1e-3 }";
+        let e = load(&list(outside), &[]).expect_err("none inside");
+        assert_eq!(e.key, "grains.list", "{e}");
+        assert!(e.message.contains("none of its 2 grain(s)"), "{e}");
+        // One grain inside is enough; so is a grain above an open top.
+        load(
+            &list(&format!("{outside}, {{ pos = [0.01, 0.01], r = 1e-3 }}")),
+            &[],
+        )
+        .expect("one grain inside");
+        load(
+            &list("{ pos = [0.01, 0.03], r = 1e-3 }"),
+            &["box.open=[\"top\"]"],
+        )
+        .expect("above an open top");
+        let e = load(&list("{ pos = [0.01, 0.03], r = 1e-3 }"), &[]).expect_err("above the lid");
+        assert_eq!(e.key, "grains.list", "{e}");
     }
 }

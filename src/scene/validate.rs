@@ -277,6 +277,8 @@ impl Scene {
                 let rows =
                     read_csv(&self.resolve(path), dim).map_err(|m| self.err("grains.path", m))?;
                 self.grain_count("grains.path", rows.len())?;
+                let centres: Vec<&[f64]> = rows.iter().map(|r| &r[..dim]).collect();
+                self.some_grain_inside("grains.path", &centres)?;
             }
             GrainsSpec::List { list } => {
                 self.grain_count("grains.list", list.len())?;
@@ -308,6 +310,8 @@ impl Scene {
                         ));
                     }
                 }
+                let centres: Vec<&[f64]> = list.iter().map(|g| g.pos.as_slice()).collect();
+                self.some_grain_inside("grains.list", &centres)?;
                 let points: Vec<([f64; 3], f64)> = list
                     .iter()
                     .map(|g| {
@@ -330,8 +334,14 @@ impl Scene {
         Ok(())
     }
 
-    /// At most [`MAX_GRAINS`] grains.
+    /// At least one grain and at most [`MAX_GRAINS`].
     fn grain_count(&self, key: &str, count: usize) -> Result<(), SceneError> {
+        if count == 0 {
+            return Err(self.err(
+                key,
+                "the scene has no grains: a run needs at least one".to_owned(),
+            ));
+        }
         if count > MAX_GRAINS {
             return Err(self.err(
                 key,
@@ -339,6 +349,41 @@ impl Scene {
             ));
         }
         Ok(())
+    }
+}
+
+impl Scene {
+    /// At least one of the grain centres `centres` (each of the scene's dimension) lies in the
+    /// box, `[0, box.size]` along every axis, unbounded on the side of an open wall: a box that
+    /// holds none of its grains cannot run (every grain would fall away or sit in a wall).
+    fn some_grain_inside(&self, key: &str, centres: &[&[f64]]) -> Result<(), SceneError> {
+        let f = &self.file;
+        let dim = f.domain.size.len();
+        let mut open = vec![false; 2 * dim];
+        for name in &f.domain.open {
+            for w in wall_indices(name, dim).unwrap_or_default() {
+                if let Some(o) = open.get_mut(w) {
+                    *o = true;
+                }
+            }
+        }
+        let inside = |c: &&[f64]| {
+            c.iter().enumerate().all(|(a, &x)| {
+                (open[2 * a] || x >= 0.0) && (open[2 * a + 1] || x <= f.domain.size[a])
+            })
+        };
+        if centres.iter().any(inside) {
+            return Ok(());
+        }
+        let size: Vec<String> = f.domain.size.iter().map(|s| format!("{s}")).collect();
+        Err(self.err(
+            key,
+            format!(
+                "none of its {} grain(s) has its centre inside the box (box.size = [{}], from 0 along every axis): move the grains or enlarge the box",
+                centres.len(),
+                size.join(", ")
+            ),
+        ))
     }
 }
 
