@@ -86,7 +86,7 @@ pub fn bench(scene: &Scene, opts: &BenchOptions) -> Result<BenchResult> {
     };
     let scene = resized.as_ref().unwrap_or(scene);
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads.max(1))
+        .num_threads(crate::threads::capped(opts.threads.max(1), "--threads"))
         .build()
         .context("cannot start the thread pool")?;
     let job = BenchJob {

@@ -26,6 +26,7 @@
 //! - [`sweep`]: parameter studies (`psdem sweep`) and the job runner the studies share.
 //! - [`svg`]: the SVG plot primitives of the studies' plots.
 //! - [`stress`]: stiff and extreme cases (`psdem stress-test`).
+//! - [`threads`]: thread and job counts capped at what the machine can run.
 //! - `explore` (feature `viewer`): the live explorer, the Rerun viewer with a control panel.
 
 pub mod bench;
@@ -46,4 +47,5 @@ pub mod scene;
 pub mod stress;
 pub mod svg;
 pub mod sweep;
+pub mod threads;
 pub mod world;

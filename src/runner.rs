@@ -474,9 +474,9 @@ pub fn run_keep(mut scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Resul
     let recording_id = resume.as_ref().and_then(|f| f.recording_id.as_deref());
     let recorder = open_recorder(&scene, opts, &outputs, live, segment, recording_id)?;
     let threads = if opts.threads > 0 {
-        opts.threads
+        crate::threads::capped(opts.threads, "--threads")
     } else {
-        scene.file.time.threads
+        crate::threads::capped(scene.file.time.threads, "time.threads")
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

@@ -136,9 +136,9 @@ pub fn converge(scene: &str, opts: &ConvergeOptions) -> Result<ConvergeReport> {
         );
     } else {
         let jobs = if opts.jobs > 0 {
-            opts.jobs
+            crate::threads::capped(opts.jobs, "--jobs")
         } else {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
+            crate::threads::available()
         };
         jobs::run_all(&plan, jobs, opts.quiet)?;
     }

@@ -290,8 +290,8 @@ pub fn sweep(scene: &str, opts: &SweepOptions) -> Result<SweepReport> {
         Vec::new()
     } else {
         let jobs = match opts.jobs {
-            0 => std::thread::available_parallelism().map_or(1, usize::from),
-            j => j,
+            0 => crate::threads::available(),
+            j => crate::threads::capped(j, "--jobs"),
         };
         let reused = plan.runs.iter().filter(|r| r.reuse).count();
         eprintln!(
