@@ -150,11 +150,9 @@ pub fn compare(opts: &CompareOptions) -> Result<Vec<RunCurves>> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create the folder {}", dir.display()))?;
     }
-    let rec = rerun::RecordingStreamBuilder::new("psdem-compare")
-        .recording_name("psdem compare")
-        .save(&opts.out)
-        .with_context(|| format!("cannot create {}", opts.out.display()))?;
-    rec.set_log_tick_enabled(false);
+    let (rec, file) =
+        crate::record::rrd_file::stream_to_file(&opts.out, "psdem-compare", "psdem compare".into())
+            .map_err(anyhow::Error::msg)?;
     log_runs(&rec, &runs, opts.friction)?;
     let mut views = Vec::new();
     for r in &runs {
@@ -163,7 +161,8 @@ pub fn compare(opts: &CompareOptions) -> Result<Vec<RunCurves>> {
         }
     }
     blueprint(&views).send(&rec, rerun::blueprint::BlueprintActivation::default())?;
-    rec.flush_with_timeout(std::time::Duration::from_secs(60))?;
+    crate::record::rrd_file::finish_stream(rec, &file, std::time::Duration::from_secs(60))
+        .map_err(anyhow::Error::msg)?;
     Ok(runs)
 }
 

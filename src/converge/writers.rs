@@ -235,10 +235,9 @@ pub fn markdown_table(r: &ConvergeReport) -> String {
 /// `converge.rrd`: per metric, `Points2D` of (log10 wall time, log10 RMS error) labelled by
 /// setting, a line at the seed scatter, and the table at `table`.
 fn write_rrd(path: &Path, r: &ConvergeReport) -> Result<()> {
-    let rec = rerun::RecordingStreamBuilder::new("psdem_converge")
-        .recording_name(r.scene.clone())
-        .save(path)
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    let (rec, file) =
+        crate::record::rrd_file::stream_to_file(path, "psdem_converge", r.scene.clone())
+            .map_err(anyhow::Error::msg)?;
     // A 2D view draws y downwards; flip it so that larger errors are higher.
     rec.log_static(
         "work_precision",
@@ -297,9 +296,8 @@ fn write_rrd(path: &Path, r: &ConvergeReport) -> Result<()> {
         "table",
         &rerun::TextDocument::from_markdown(markdown_table(r)),
     )?;
-    rec.flush_with_timeout(RRD_FLUSH_TIMEOUT)
-        .with_context(|| format!("cannot finish writing {}", path.display()))?;
-    Ok(())
+    crate::record::rrd_file::finish_stream(rec, &file, RRD_FLUSH_TIMEOUT)
+        .map_err(anyhow::Error::msg)
 }
 
 /// Write `converge.csv`, `work_precision.svg` and `converge.rrd` into the report's folder.

@@ -43,6 +43,7 @@ mod legend;
 mod live;
 pub mod picture;
 mod recorder;
+pub mod rrd_file;
 mod world;
 
 pub use crate::measure::{Histogram, StrainGrid};
@@ -52,6 +53,7 @@ pub use config::{ChainThreshold, ColorBy, DumpFormat, RecordConfig};
 pub use guides::{BandOverlay, Guides, guide_paths, k_active, phi_from_k};
 pub use live::{DEFAULT_CONNECT_URL, DEFAULT_SERVE_PORT, Live, LiveSink};
 pub use recorder::{ColorRanges, EventLevel, Recorder, SetupData, StageData};
+pub use rrd_file::{RrdFile, RrdFileHandle, RrdTarget};
 
 /// Entity paths of the recording (without the leading `/`).
 pub mod paths {
@@ -107,6 +109,10 @@ pub enum RecordError {
     /// Pending data could not be written out.
     #[error("flushing the recording failed: {0}")]
     Flush(#[from] rerun::sink::SinkFlushError),
+    /// The `.rrd` file could not be written (its name and the OS error), or a flush did not
+    /// end in time.
+    #[error("{0}")]
+    Write(String),
     /// Inputs of a stage disagree with each other (a bug in the caller).
     #[error("inconsistent stage data: {0}")]
     Mismatch(String),

@@ -2,11 +2,13 @@
 
 use std::collections::HashSet;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use rerun::RecordingStream;
 
+use super::rrd_file::{RrdFile, RrdFileHandle, RrdTarget};
 use super::{
     Guides, Histogram, RecordConfig, RecordError, Result, StrainGrid, blueprint, charts, guides,
     legend, paths, world,
@@ -152,31 +154,33 @@ pub struct Recorder {
     rec: RecordingStream,
     config: RecordConfig,
     state: Mutex<State>,
+    /// The `.rrd` file, if the recorder writes one.
+    file: Option<RrdFileHandle>,
+    /// A flush did not end within its deadline: dropping the stream could block for ever.
+    stuck: AtomicBool,
 }
 
 impl Recorder {
     /// Stream to an `.rrd` file at `path`, written as the run goes.
     ///
-    /// Rerun's file sink writes every message to the file (unbuffered) from a writer thread;
-    /// [`Recorder::log_stage`] ends with a blocking flush, so once it returns the stage is in the
+    /// The file is written by [`RrdFile`] on Rerun's forwarding thread, every message as it
+    /// comes; [`Recorder::log_stage`] ends with a flush, so once it returns the stage is in the
     /// file. A run killed afterwards leaves a file whose completed stages decode (only the
-    /// footer, an index written when the recorder is dropped, is missing).
+    /// footer, an index written by [`Recorder::finish_file`] or when the recorder is dropped,
+    /// is missing). A write that fails (a full disk) makes the next flush an error naming the
+    /// file and the OS error, and the file keeps every message before it.
     pub fn to_file(
         path: impl AsRef<Path>,
         app_id: &'static str,
         recording_name: &str,
     ) -> Result<Self> {
-        let path = path.as_ref();
-        let rec = rerun::RecordingStreamBuilder::new(app_id)
-            .recording_name(recording_name)
-            .save(path)
-            .map_err(|source| RecordError::Create {
-                path: path.to_owned(),
-                source,
-            })?;
-        // `log_tick` (a counter per log call) is noise next to `stage`; keep `log_time`.
-        rec.set_log_tick_enabled(false);
-        Ok(Self::from_stream(rec))
+        Self::to_sinks(
+            Some(path.as_ref()),
+            Vec::new(),
+            app_id,
+            recording_name,
+            None,
+        )
     }
 
     /// Stream to an `.rrd` file at `path` (if any) and to `live` sinks beside it (a viewer,
@@ -190,13 +194,37 @@ impl Recorder {
         recording_name: &str,
         recording_id: Option<&str>,
     ) -> Result<Self> {
+        let file = match path {
+            Some(path) => Some(RrdFile::create(path).map_err(|e| create_error(path, e))?),
+            None => None,
+        };
+        Self::with_file(file, live, app_id, recording_name, recording_id)
+    }
+
+    /// Stream into `target`, called `path` in messages, as [`Recorder::to_file`] streams into
+    /// a file (a test injects a writer that fails here).
+    pub fn to_target(
+        path: &Path,
+        target: Box<dyn RrdTarget>,
+        app_id: &'static str,
+        recording_name: &str,
+    ) -> Result<Self> {
+        let file = RrdFile::to_target(path, target).map_err(|e| create_error(path, e))?;
+        Self::with_file(Some(file), Vec::new(), app_id, recording_name, None)
+    }
+
+    fn with_file(
+        file: Option<(RrdFile, RrdFileHandle)>,
+        live: Vec<Box<dyn rerun::sink::LogSink>>,
+        app_id: &'static str,
+        recording_name: &str,
+        recording_id: Option<&str>,
+    ) -> Result<Self> {
         let mut sinks = live;
-        if let Some(path) = path {
-            let file = rerun::sink::FileSink::new(path).map_err(|e| RecordError::Create {
-                path: path.to_owned(),
-                source: e.into(),
-            })?;
-            sinks.insert(0, Box::new(file));
+        let mut handle = None;
+        if let Some((sink, h)) = file {
+            sinks.insert(0, Box::new(sink));
+            handle = Some(h);
         }
         let mut builder = rerun::RecordingStreamBuilder::new(app_id).recording_name(recording_name);
         if let Some(id) = recording_id {
@@ -205,11 +233,17 @@ impl Recorder {
         let rec = builder
             .set_sinks(sinks)
             .map_err(|source| RecordError::Create {
-                path: path.map(Path::to_path_buf).unwrap_or_default(),
+                path: handle
+                    .as_ref()
+                    .map(|h| h.path().to_path_buf())
+                    .unwrap_or_default(),
                 source,
             })?;
+        // `log_tick` (a counter per log call) is noise next to `stage`; keep `log_time`.
         rec.set_log_tick_enabled(false);
-        Ok(Self::from_stream(rec))
+        let mut r = Self::from_stream(rec);
+        r.file = handle;
+        Ok(r)
     }
 
     /// Stream to a further `.rrd` file of an earlier recording, `recording_id`: a resumed run's
@@ -220,17 +254,13 @@ impl Recorder {
         recording_name: &str,
         recording_id: &str,
     ) -> Result<Self> {
-        let path = path.as_ref();
-        let rec = rerun::RecordingStreamBuilder::new(app_id)
-            .recording_name(recording_name)
-            .recording_id(recording_id.to_owned())
-            .save(path)
-            .map_err(|source| RecordError::Create {
-                path: path.to_owned(),
-                source,
-            })?;
-        rec.set_log_tick_enabled(false);
-        Ok(Self::from_stream(rec))
+        Self::to_sinks(
+            Some(path.as_ref()),
+            Vec::new(),
+            app_id,
+            recording_name,
+            Some(recording_id),
+        )
     }
 
     /// The recording's id (the same in every segment of a resumed run).
@@ -264,6 +294,8 @@ impl Recorder {
             rec,
             config: RecordConfig::default(),
             state: Mutex::new(State::default()),
+            file: None,
+            stuck: AtomicBool::new(false),
         }
     }
 
@@ -446,10 +478,42 @@ impl Recorder {
         Ok(())
     }
 
-    /// Push everything logged so far through to the sink (the file) and wait for it.
+    /// Push everything logged so far through to the sinks (the file) and wait for it, at most
+    /// [`FLUSH_TIMEOUT`]. A write of the file that failed is an error naming the file and the
+    /// OS error.
     pub fn flush(&self) -> Result<()> {
-        self.rec.flush_with_timeout(FLUSH_TIMEOUT)?;
-        Ok(())
+        let result = self.rec.flush_with_timeout(FLUSH_TIMEOUT);
+        if let Some(f) = self.file.as_ref().and_then(RrdFileHandle::failure) {
+            return Err(RecordError::Write(f));
+        }
+        match result {
+            Err(rerun::sink::SinkFlushError::Timeout) => {
+                self.stuck.store(true, Ordering::Relaxed);
+                Err(RecordError::Write(format!(
+                    "the recording {} could not be written within {} s",
+                    self.file_name(),
+                    FLUSH_TIMEOUT.as_secs()
+                )))
+            }
+            other => Ok(other?),
+        }
+    }
+
+    /// Flush, then end the `.rrd` file with its footer (Rerun's index of the file); what is
+    /// logged afterwards goes to the live sinks only. Without a file, only the flush.
+    pub fn finish_file(&self) -> Result<()> {
+        self.flush()?;
+        match &self.file {
+            Some(f) => f.finish().map_err(RecordError::Write),
+            None => Ok(()),
+        }
+    }
+
+    /// The `.rrd` file's name, for messages.
+    fn file_name(&self) -> String {
+        self.file
+            .as_ref()
+            .map_or_else(|| "stream".to_owned(), |f| f.path().display().to_string())
     }
 
     fn lock(&self) -> MutexGuard<'_, State> {
@@ -482,5 +546,32 @@ impl Recorder {
         // Rose diagrams are drawn counter-clockwise from +x with y up, in a 2D view.
         self.rec.log_static(paths::FABRIC, &flip)?;
         Ok(())
+    }
+}
+
+/// The `.rrd` file `path` could not be created (or its header written).
+fn create_error(path: &Path, e: std::io::Error) -> RecordError {
+    RecordError::Create {
+        path: path.to_owned(),
+        source: rerun::sink::FileSinkError::CreateFile {
+            source: e,
+            path: path.to_owned(),
+        }
+        .into(),
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.stuck.load(Ordering::Relaxed) {
+            // A flush of this stream did not end within its deadline: a sink is blocked (a
+            // write that never returns, a viewer that never answers). Rerun's
+            // `RecordingStream` drop flushes and joins its forwarding thread without a
+            // deadline, so dropping it would hang the process; the stream is leaked instead
+            // (the process ends soon after, with the error already reported). Rerun would need
+            // a close with a deadline for this to go.
+            let rec = std::mem::replace(&mut self.rec, RecordingStream::disabled());
+            std::mem::forget(rec);
+        }
     }
 }
