@@ -96,6 +96,9 @@ pub struct Session<D: Dim> {
     use_cache: bool,
     /// Held while this session forms a packing that others may be waiting for.
     cache_lock: Option<CacheLock>,
+    /// The packing cache could not be written (also warned as an event): a headless run
+    /// stops with this error, the explorer goes on.
+    pub(crate) cache_failure: Option<String>,
 }
 
 impl<D: Dim> Session<D> {
@@ -144,6 +147,7 @@ impl<D: Dim> Session<D> {
             ckpt_saved: from_checkpoint,
             use_cache,
             cache_lock,
+            cache_failure: None,
         };
         s.log_setup()?;
         let mut s = s;
@@ -301,10 +305,16 @@ impl<D: Dim> Session<D> {
                 "compacted packing saved to {}",
                 path.display()
             ))),
-            Err(e) => self.protocol.events.push(Event::warning(format!(
-                "warning: could not save the checkpoint {}: {e}",
-                path.display()
-            ))),
+            Err(e) => {
+                let text = format!(
+                    "cannot save the compacted packing to the cache {}: {e}",
+                    path.display()
+                );
+                self.protocol
+                    .events
+                    .push(Event::warning(format!("warning: {text}")));
+                self.cache_failure = Some(text);
+            }
         }
     }
 
@@ -357,7 +367,7 @@ impl<D: Dim> Session<D> {
         let report = StageReport::measure(p, wall, pss, wants);
         if let Some(m) = &mut self.metrics {
             m.write(&report.metrics)
-                .context("cannot write the metrics file")?;
+                .with_context(|| format!("cannot write {}", m.path().display()))?;
         }
         if let Some(d) = &mut self.dumper
             && p.scene.file.record.should_dump(p.stage, last)
@@ -368,7 +378,7 @@ impl<D: Dim> Session<D> {
                 mass_loss: p.mass_loss(),
             };
             d.dump(&p.world, info, p.measured_box())
-                .with_context(|| format!("cannot write the dumps in {}", d.dir().display()))?;
+                .context("cannot write the dumps")?;
         }
         let first_band =
             report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
@@ -554,14 +564,18 @@ fn run_dim<D: Dim>(job: RunJob<'_>) -> Result<Finished> {
     }
     s.summary.wall_time_s = s.start.elapsed().as_secs_f64();
     s.summary.steps = s.protocol.world.steps;
-    s.summary
-        .write(&outputs.summary)
-        .with_context(|| format!("cannot write {}", outputs.summary.display()))?;
-    if let Some(rec) = &s.recorder {
-        rec.flush()?;
-    }
-    write_strain_picture(&s, outputs)?;
-    result?;
+    // Every closing write is tried, even after a failure (what can still be written is), and
+    // the first failure is the error, the later ones added to it.
+    let closing = [
+        s.summary
+            .write(&outputs.summary)
+            .with_context(|| format!("cannot write {}", outputs.summary.display())),
+        s.recorder
+            .as_ref()
+            .map_or(Ok(()), |rec| rec.finish_file().map_err(anyhow::Error::from)),
+        write_strain_picture(&s, outputs),
+    ];
+    first_of(std::iter::once(result).chain(closing))?;
     if let Some(f) = &s.protocol.failure {
         bail!("the run stopped: {f} (the outputs hold every completed stage)");
     }
@@ -576,4 +590,28 @@ fn run_dim<D: Dim>(job: RunJob<'_>) -> Result<Finished> {
         summary: s.summary.clone(),
         recorder: s.recorder.take(),
     })
+}
+
+/// The first error of `results`, if any, with every later one added to its message (a full
+/// disk fails every write after the first; the first names what failed first).
+fn first_of(results: impl IntoIterator<Item = Result<()>>) -> Result<()> {
+    let mut errors = results.into_iter().filter_map(Result::err);
+    let Some(first) = errors.next() else {
+        return Ok(());
+    };
+    let mut said = vec![format!("{first:#}")];
+    for e in errors {
+        let text = format!("{e:#}");
+        if !said.contains(&text) {
+            said.push(text);
+        }
+    }
+    let later = &said[1..];
+    if later.is_empty() {
+        return Err(first);
+    }
+    Err(anyhow::anyhow!(
+        "{first:#} (then also: {})",
+        later.join("; ")
+    ))
 }

@@ -62,8 +62,8 @@ impl Dumper {
     /// Dumps into `dir` (created) and, for VTK, the collection `pvd`, in `formats`.
     pub fn create(dir: &Path, pvd: &Path, formats: &[DumpFormat]) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
-        let mut index = std::fs::File::create(dir.join("index.csv"))?;
-        writeln!(index, "{INDEX_HEADER}")?;
+        let index = dir.join("index.csv");
+        std::fs::write(&index, format!("{INDEX_HEADER}\n")).map_err(|e| named(&index, e))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             pvd: pvd.to_path_buf(),
@@ -84,7 +84,8 @@ impl Dumper {
         index: &str,
     ) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join("index.csv"), index)?;
+        let path = dir.join("index.csv");
+        std::fs::write(&path, index).map_err(|e| named(&path, e))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             pvd: pvd.to_path_buf(),
@@ -123,31 +124,26 @@ impl Dumper {
         let contacts: Vec<GrainContact<D>> = world.grain_contacts(0.0);
         let g = &world.grains;
         if self.csv {
-            csv::write_grains(&self.stage_file("grains", info.stage, "csv"), g)?;
-            csv::write_contacts(
-                &self.stage_file("contacts", info.stage, "csv"),
-                g,
-                &contacts,
-            )?;
+            let p = self.stage_file("grains", info.stage, "csv");
+            whole(&p, csv::write_grains(&p, g))?;
+            let p = self.stage_file("contacts", info.stage, "csv");
+            whole(&p, csv::write_contacts(&p, g, &contacts))?;
         }
         if self.vtk {
-            vtk::write_grains(&self.stage_file("grains", info.stage, "vtp"), g, info)?;
-            vtk::write_contacts(
-                &self.stage_file("contacts", info.stage, "vtp"),
-                g,
-                &contacts,
-                info,
-            )?;
+            let p = self.stage_file("grains", info.stage, "vtp");
+            whole(&p, vtk::write_grains(&p, g, info))?;
+            let p = self.stage_file("contacts", info.stage, "vtp");
+            whole(&p, vtk::write_contacts(&p, g, &contacts, info))?;
             self.written.push(info);
-            self.write_collection()?;
+            if let Err(e) = self.write_collection() {
+                self.written.pop();
+                return Err(e);
+            }
         }
-        let mut index = std::fs::OpenOptions::new()
-            .append(true)
-            .open(self.dir.join("index.csv"))?;
+        let path = self.dir.join("index.csv");
         let (lo, hi) = (D::to_xyz(measured.0), D::to_xyz(measured.1));
-        writeln!(
-            index,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+        let line = format!(
+            "{},{},{},{},{},{},{},{},{},{},{}\n",
             info.stage,
             info.sim_time,
             info.mass_loss,
@@ -159,7 +155,8 @@ impl Dumper {
             hi[0],
             hi[1],
             hi[2]
-        )
+        );
+        append_line(&path, &line).map_err(|e| named(&path, e))
     }
 
     /// Rewrite `NAME.pvd` (via a temporary file, so a reader never sees half of it).
@@ -174,10 +171,33 @@ impl Dumper {
             .iter()
             .map(|i| (i.stage, rel("grains", i.stage), rel("contacts", i.stage)))
             .collect();
-        let tmp = self.pvd.with_extension("pvd.tmp");
-        std::fs::write(&tmp, vtk::collection(&entries))?;
-        std::fs::rename(tmp, &self.pvd)
+        crate::protocol::write_atomically(&self.pvd, vtk::collection(&entries).as_bytes())
+            .map_err(|e| named(&self.pvd, e))
     }
+}
+
+/// `e` with the file `path` named in its message (the kind kept).
+fn named(path: &Path, e: std::io::Error) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+}
+
+/// A stage file's write `result`: on failure the partial file is removed (a reader never
+/// meets half a stage) and the error names it.
+fn whole(path: &Path, result: std::io::Result<()>) -> std::io::Result<()> {
+    result.map_err(|e| {
+        std::fs::remove_file(path).ok();
+        named(path, e)
+    })
+}
+
+/// Append `line` to the file `path` whole, or cut the file back to where it was and fail.
+fn append_line(path: &Path, line: &str) -> std::io::Result<()> {
+    let mut f = std::fs::OpenOptions::new().append(true).open(path)?;
+    let len = f.metadata()?.len();
+    f.write_all(line.as_bytes()).inspect_err(|_| {
+        // Best effort: the error is the write's.
+        f.set_len(len).ok();
+    })
 }
 
 #[cfg(test)]

@@ -135,8 +135,8 @@ pub fn write_strain_png(
     strain_range: f64,
 ) -> Result<()> {
     let pic = strain_picture(grid, bands, strain_range)?;
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    // Encoded in memory, then written whole (an earlier picture stays until it is replaced).
+    let mut bytes = Vec::new();
     let (Ok(w), Ok(h)) = (u32::try_from(pic.width), u32::try_from(pic.height)) else {
         bail!(
             "the strain picture {}×{} is too large",
@@ -144,7 +144,7 @@ pub fn write_strain_png(
             pic.height
         );
     };
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    let mut enc = png::Encoder::new(&mut bytes, w, h);
     enc.set_color(png::ColorType::Rgba);
     enc.set_depth(png::BitDepth::Eight);
     let mut writer = enc
@@ -155,6 +155,8 @@ pub fn write_strain_png(
         .with_context(|| format!("cannot write {}", path.display()))?;
     writer
         .finish()
+        .with_context(|| format!("cannot encode {}", path.display()))?;
+    crate::protocol::write_atomically(path, &bytes)
         .with_context(|| format!("cannot write {}", path.display()))
 }
 

@@ -521,36 +521,71 @@ fn polar_of<D: Dim>(real: &[GrainContact<D>]) -> Vec<(&'static str, Vec<f64>)> {
     vec![("contact_normals", density), ("mean_normal_force", mean)]
 }
 
-/// Writes `NAME.metrics.csv` row by row, flushed after each, so an interrupted run keeps every
-/// completed stage.
+/// Writes `NAME.metrics.csv` row by row, each synced to disk, so an interrupted run keeps every
+/// completed stage. A row that cannot be written whole is cut off again: the file ends with
+/// the last complete row.
 pub struct MetricsWriter {
-    file: std::io::BufWriter<std::fs::File>,
+    file: std::fs::File,
+    path: std::path::PathBuf,
+    /// Bytes up to the end of the last complete row.
+    len: u64,
 }
 
 impl MetricsWriter {
     /// Create (truncate) the file and write the header.
     pub fn create(path: &Path) -> std::io::Result<Self> {
-        let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(file, "{}", StageMetrics::HEADER)?;
-        file.flush()?;
-        Ok(Self { file })
+        let file = std::fs::File::create(path)?;
+        let mut w = Self {
+            file,
+            path: path.to_owned(),
+            len: 0,
+        };
+        w.append(&format!("{}\n", StageMetrics::HEADER))?;
+        Ok(w)
     }
 
     /// Continue a metrics file: its content replaced by `text` (the header and the rows a
     /// checkpoint holds), later rows appended.
     pub fn resume(path: &Path, text: &str) -> std::io::Result<Self> {
-        std::fs::write(path, text)?;
-        let file = std::fs::OpenOptions::new().append(true).open(path)?;
-        Ok(Self {
-            file: std::io::BufWriter::new(file),
-        })
+        let file = std::fs::File::create(path)?;
+        let mut w = Self {
+            file,
+            path: path.to_owned(),
+            len: 0,
+        };
+        w.append(text)?;
+        Ok(w)
     }
 
-    /// Append a row and flush it to disk.
+    /// The file written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Append a row and sync it to disk.
     pub fn write(&mut self, m: &StageMetrics) -> std::io::Result<()> {
-        writeln!(self.file, "{}", m.csv_row())?;
-        self.file.flush()?;
-        self.file.get_ref().sync_data()
+        self.append(&format!("{}\n", m.csv_row()))
+    }
+
+    /// Append `text` whole, synced, or cut the file back to where it was and fail.
+    fn append(&mut self, text: &str) -> std::io::Result<()> {
+        let result = self
+            .file
+            .write_all(text.as_bytes())
+            .and_then(|()| self.file.sync_data());
+        match result {
+            Ok(()) => {
+                self.len += text.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                // Best effort: the error is the write's, whether or not the cut works. The
+                // next row is written where the cut ends.
+                self.file.set_len(self.len).ok();
+                std::io::Seek::seek(&mut self.file, std::io::SeekFrom::Start(self.len)).ok();
+                Err(e)
+            }
+        }
     }
 }
 

@@ -277,8 +277,6 @@ impl Summary {
     /// Write as pretty JSON (NaN written as null).
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, text)?;
-        std::fs::rename(tmp, path)
+        crate::protocol::write_atomically(path, text.as_bytes())
     }
 }

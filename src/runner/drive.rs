@@ -2,12 +2,12 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 
 use super::resume::CheckpointClock;
 use super::{Outputs, RunOptions, Session};
 use crate::math::Dim;
-use crate::protocol::{Event, Phase, Progress};
+use crate::protocol::{Phase, Progress};
 
 pub(super) fn progress_bar(show: bool) -> indicatif::ProgressBar {
     if !show {
@@ -23,15 +23,14 @@ pub(super) fn progress_bar(show: bool) -> indicatif::ProgressBar {
     b
 }
 
-/// Stop as interrupted: write the checkpoint if dissolution has begun, and say so.
-fn interrupt<D: Dim>(s: &mut Session<D>, outputs: &Outputs, segment: u32, why: &str) {
+/// Stop as interrupted: write the checkpoint if dissolution has begun, and say so. A
+/// checkpoint that cannot be written is the error.
+fn interrupt<D: Dim>(s: &mut Session<D>, outputs: &Outputs, segment: u32, why: &str) -> Result<()> {
     s.summary.interrupted = true;
-    let resumable = match s.save_resume(outputs, segment) {
-        Ok(_) => ", and psdem run --resume continues from here",
-        Err(e) => {
-            s.protocol.events.push(Event::info(format!("{e:#}")));
-            ""
-        }
+    let saved = s.save_resume(outputs, segment)?;
+    let resumable = match saved {
+        Some(_) => ", and psdem run --resume continues from here",
+        None => "",
     };
     if let Err(e) = s.flush_events() {
         s.log.push(format!("cannot log to the recording: {e:#}"));
@@ -39,6 +38,7 @@ fn interrupt<D: Dim>(s: &mut Session<D>, outputs: &Outputs, segment: u32, why: &
     s.log.push(format!(
         "{why}: the outputs hold every completed stage{resumable}"
     ));
+    Ok(())
 }
 
 /// Advance the session to its end, an interruption or an error, showing progress and writing
@@ -56,21 +56,18 @@ pub(super) fn drive<D: Dim>(
     let mut clock = CheckpointClock::new(opts.checkpoint_every, opts.checkpoint_minutes);
     loop {
         if stop.load(Ordering::SeqCst) {
-            interrupt(s, outputs, segment, "interrupted");
-            return Ok(());
+            return interrupt(s, outputs, segment, "interrupted");
         }
         let progress = s.advance(2000)?;
+        if let Some(e) = s.cache_failure.take() {
+            bail!("{e} (psdem run --no-cache runs without the cache)");
+        }
         let dissolving = s.protocol.phase() == Phase::Dissolving;
         if dissolving && opts.stop_at_stage.is_some_and(|n| s.protocol.stage >= n) {
-            interrupt(s, outputs, segment, "stopped at the requested stage");
-            return Ok(());
+            return interrupt(s, outputs, segment, "stopped at the requested stage");
         }
         if dissolving && clock.due(s.protocol.stage, progress == Progress::StageDone) {
-            if let Err(e) = s.save_resume(outputs, segment) {
-                s.protocol
-                    .events
-                    .push(Event::warning(format!("warning: {e:#}")));
-            }
+            s.save_resume(outputs, segment)?;
             clock.written(s.protocol.stage);
             s.flush_events()?;
         }

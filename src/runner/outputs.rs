@@ -124,7 +124,7 @@ impl Outputs {
     pub fn write_scene(&self, scene: &Scene) -> Result<()> {
         let text = crate::provenance::scene_toml(scene)
             .context("cannot write the resolved scene as TOML")?;
-        std::fs::write(&self.scene, text)
+        crate::protocol::write_atomically(&self.scene, text.as_bytes())
             .with_context(|| format!("cannot write {}", self.scene.display()))
     }
 

@@ -234,6 +234,7 @@ impl<D: Dim> Session<D> {
             ckpt_saved: true,
             use_cache: false,
             cache_lock: None,
+            cache_failure: None,
         };
         s.log_setup()?;
         if file.git_hash != GIT_HASH {
@@ -254,13 +255,25 @@ impl<D: Dim> Session<D> {
     }
 
     /// Write the run's checkpoint to `outputs.checkpoint`, the recording being segment
-    /// `segment`; reported as an event. Returns the file's size in bytes.
-    pub(super) fn save_resume(&mut self, outputs: &super::Outputs, segment: u32) -> Result<usize> {
+    /// `segment`; reported as an event. Returns the file's size in bytes, or `None` when the
+    /// run is in no state to resume from (before dissolution, after a failure: said in an
+    /// event). A file that cannot be read or written is an error naming it; the previous
+    /// checkpoint is then left as it was.
+    pub(super) fn save_resume(
+        &mut self,
+        outputs: &super::Outputs,
+        segment: u32,
+    ) -> Result<Option<usize>> {
         let t = Instant::now();
-        let protocol = self
-            .protocol
-            .state()
-            .map_err(|e| anyhow!("no checkpoint written: {e}"))?;
+        let protocol = match self.protocol.state() {
+            Ok(p) => p,
+            Err(e) => {
+                self.protocol
+                    .events
+                    .push(Event::info(format!("no checkpoint written: {e}")));
+                return Ok(None);
+            }
+        };
         let metrics = std::fs::read_to_string(&outputs.metrics)
             .with_context(|| format!("cannot read {}", outputs.metrics.display()))?;
         let dumps =
@@ -299,7 +312,7 @@ impl<D: Dim> Session<D> {
             size as f64 / 1e6,
             t.elapsed().as_secs_f64()
         )));
-        Ok(size)
+        Ok(Some(size))
     }
 }
 
