@@ -271,3 +271,67 @@ fn with_no_viewer_listening_the_run_says_so_and_writes_the_file() {
     assert!(text3.contains("--connect http//nowhere"), "{text3}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A viewer that goes away during the run (its server's runtime shut down, as a killed
+/// viewer's connections close): the run goes on to its end, writes its file, and says once
+/// that the viewer is gone.
+#[test]
+fn a_viewer_killed_during_the_run_is_reported_once_and_the_run_goes_on() {
+    let dir = scratch("killed");
+    let port = free_port();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let (rx, proxy) = {
+        let _entered = runtime.enter();
+        re_grpc_server::spawn_with_recv(
+            addr,
+            re_grpc_server::ServerOptions::default(),
+            re_grpc_server::shutdown::never(),
+        )
+    };
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(addr).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the server did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let url = format!("--connect=rerun+http://127.0.0.1:{port}/proxy");
+    let mut child = psdem(&dir, &[&url]);
+    // The first message arrives, then the viewer dies.
+    let t1 = Instant::now();
+    loop {
+        assert!(
+            t1.elapsed() < Duration::from_secs(60),
+            "nothing reached the viewer"
+        );
+        if let Ok(m) = rx.recv_timeout(Duration::from_millis(100))
+            && matches!(m.into_data(), Some(DataSourceMessage::LogMsg(_)))
+        {
+            break;
+        }
+    }
+    drop(proxy);
+    runtime.shutdown_background();
+    drop(rx);
+    let t2 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t2.elapsed() > Duration::from_secs(120) {
+            child.kill().ok();
+            panic!("the run did not end after its viewer went away");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (ok, text) = finish(child);
+    assert!(ok, "{text}");
+    assert_eq!(
+        text.matches("lost the viewer at").count(),
+        1,
+        "said once: {text}"
+    );
+    let file = Content::of_file(&dir.join("out/tiny.rrd"));
+    let grains = file.rows.get("/world/grains").copied().unwrap_or(0);
+    assert!(grains >= 2, "the file has {grains} grain frames: {file:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}

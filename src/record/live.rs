@@ -87,7 +87,7 @@ fn connect(url: &str) -> Result<LiveSink, String> {
     }
     Ok(LiveSink {
         sink: Some(Box::new(ViewerSink {
-            inner: GrpcSink::new(uri),
+            inner: Some(GrpcSink::new(uri)),
             url: url.to_owned(),
             lost: AtomicBool::new(false),
         })),
@@ -137,26 +137,36 @@ fn serve(port: u16) -> Result<LiveSink, String> {
     })
 }
 
-/// Rerun's gRPC client sink, made harmless to the run: once the viewer is gone its flush
-/// errors are reported once and then nothing more is sent to it.
+/// How long a flush may wait for the viewer before the viewer is taken for gone.
+const VIEWER_FLUSH_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// Rerun's gRPC client sink, made harmless to the run: once the viewer is gone (its flush
+/// fails, or does not end within [`VIEWER_FLUSH_TIMEOUT`]) that is reported once and then
+/// nothing more is sent to it.
 struct ViewerSink {
-    inner: GrpcSink,
+    /// `None` only while dropping.
+    inner: Option<GrpcSink>,
     url: String,
     lost: AtomicBool,
 }
 
 impl LogSink for ViewerSink {
     fn send(&self, msg: LogMsg) {
-        if !self.lost.load(Ordering::Relaxed) {
-            self.inner.send(msg);
+        if let Some(inner) = &self.inner
+            && !self.lost.load(Ordering::Relaxed)
+        {
+            inner.send(msg);
         }
     }
 
     fn flush_blocking(&self, timeout: Duration) -> Result<(), SinkFlushError> {
+        let Some(inner) = &self.inner else {
+            return Ok(());
+        };
         if self.lost.load(Ordering::Relaxed) {
             return Ok(());
         }
-        if let Err(e) = self.inner.flush_blocking(timeout) {
+        if let Err(e) = inner.flush_blocking(timeout.min(VIEWER_FLUSH_TIMEOUT)) {
             self.lost.store(true, Ordering::Relaxed);
             eprintln!(
                 "warning: lost the viewer at {} ({e}); the run goes on, the recording file is \
@@ -168,6 +178,20 @@ impl LogSink for ViewerSink {
     }
 
     fn default_batcher_config(&self) -> ChunkBatcherConfig {
-        self.inner.default_batcher_config()
+        self.inner.as_ref().map_or(
+            ChunkBatcherConfig::LOW_LATENCY,
+            LogSink::default_batcher_config,
+        )
+    }
+}
+
+impl Drop for ViewerSink {
+    fn drop(&mut self) {
+        if self.lost.load(Ordering::Relaxed) {
+            // Rerun's gRPC client flushes without a deadline when dropped: a viewer that
+            // stopped answering but kept its connection open would hold the run's end for
+            // ever. The client of a lost viewer is leaked instead (the process is ending).
+            std::mem::forget(self.inner.take());
+        }
     }
 }
