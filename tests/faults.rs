@@ -143,9 +143,12 @@ fn psdem_within_a_minute(dir: &Path, cache: &Path, args: &[&str]) -> (Output, Du
 /// The messages of an `.rrd`, every one of which must decode.
 fn decoded_messages(path: &Path) -> usize {
     let file = std::fs::File::open(path).unwrap();
-    DecoderApp::decode_lazy(BufReader::new(file))
-        .map(|m| m.expect("every message of the recording decodes"))
-        .count()
+    let mut n = 0;
+    for m in DecoderApp::decode_lazy(BufReader::new(file)) {
+        let _msg = m.expect("every message of the recording decodes");
+        n += 1;
+    }
+    n
 }
 
 /// The run of the issue on disks of several sizes (each fills up at another output: the
@@ -233,7 +236,7 @@ fn a_full_disk_ends_the_run_within_seconds_with_an_error_naming_the_file() {
         }
         let rrd = small.join("full.rrd");
         if rrd.exists() && std::fs::metadata(&rrd).unwrap().len() > 0 {
-            decoded_messages(&rrd);
+            assert!(decoded_messages(&rrd) > 0, "{size}: an empty recording");
         }
         eprintln!("{size}: ended in {took:.1?} with {error}");
         named.push(error.to_owned());
