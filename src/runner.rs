@@ -17,6 +17,7 @@ mod table;
 use cache::{from_cache, lock_cache};
 use drive::{drive, progress_bar};
 pub use outputs::Outputs;
+use outputs::first_of;
 pub use recorder::app_id;
 use recorder::{open_recorder, write_strain_picture};
 use resume::{ResumeFile, resumed_outputs};
@@ -590,28 +591,4 @@ fn run_dim<D: Dim>(job: RunJob<'_>) -> Result<Finished> {
         summary: s.summary.clone(),
         recorder: s.recorder.take(),
     })
-}
-
-/// The first error of `results`, if any, with every later one added to its message (a full
-/// disk fails every write after the first; the first names what failed first).
-fn first_of(results: impl IntoIterator<Item = Result<()>>) -> Result<()> {
-    let mut errors = results.into_iter().filter_map(Result::err);
-    let Some(first) = errors.next() else {
-        return Ok(());
-    };
-    let mut said = vec![format!("{first:#}")];
-    for e in errors {
-        let text = format!("{e:#}");
-        if !said.contains(&text) {
-            said.push(text);
-        }
-    }
-    let later = &said[1..];
-    if later.is_empty() {
-        return Err(first);
-    }
-    Err(anyhow::anyhow!(
-        "{first:#} (then also: {})",
-        later.join("; ")
-    ))
 }

@@ -139,3 +139,27 @@ impl Outputs {
             .with_context(|| format!("cannot write the dumps in {}", self.dump_dir.display()))
     }
 }
+
+/// The first error of `results`, if any, with every later one added to its message (a full
+/// disk fails every write after the first; the first names what failed first).
+pub(super) fn first_of(results: impl IntoIterator<Item = Result<()>>) -> Result<()> {
+    let mut errors = results.into_iter().filter_map(Result::err);
+    let Some(first) = errors.next() else {
+        return Ok(());
+    };
+    let mut said = vec![format!("{first:#}")];
+    for e in errors {
+        let text = format!("{e:#}");
+        if !said.contains(&text) {
+            said.push(text);
+        }
+    }
+    let later = &said[1..];
+    if later.is_empty() {
+        return Err(first);
+    }
+    Err(anyhow::anyhow!(
+        "{first:#} (then also: {})",
+        later.join("; ")
+    ))
+}
