@@ -330,6 +330,10 @@ fn a_viewer_killed_during_the_run_is_reported_once_and_the_run_goes_on() {
         1,
         "said once: {text}"
     );
+    assert!(
+        text.contains("were not streamed to the viewer at"),
+        "how much the viewer missed: {text}"
+    );
     let file = Content::of_file(&dir.join("out/tiny.rrd"));
     let grains = file.rows.get("/world/grains").copied().unwrap_or(0);
     assert!(grains >= 2, "the file has {grains} grain frames: {file:?}");

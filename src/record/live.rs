@@ -12,7 +12,7 @@
 //! the run goes on, the file is still written.
 
 use std::net::{TcpListener, TcpStream, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use rerun::external::re_uri;
@@ -90,6 +90,7 @@ fn connect(url: &str) -> Result<LiveSink, String> {
             inner: Some(GrpcSink::new(uri)),
             url: url.to_owned(),
             lost: AtomicBool::new(false),
+            missed: AtomicU64::new(0),
         })),
         note: format!("streaming to the viewer at {url}"),
     })
@@ -148,6 +149,8 @@ struct ViewerSink {
     inner: Option<GrpcSink>,
     url: String,
     lost: AtomicBool,
+    /// Messages not sent since the viewer was lost.
+    missed: AtomicU64,
 }
 
 impl LogSink for ViewerSink {
@@ -156,6 +159,8 @@ impl LogSink for ViewerSink {
             && !self.lost.load(Ordering::Relaxed)
         {
             inner.send(msg);
+        } else {
+            self.missed.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -188,6 +193,12 @@ impl LogSink for ViewerSink {
 impl Drop for ViewerSink {
     fn drop(&mut self) {
         if self.lost.load(Ordering::Relaxed) {
+            eprintln!(
+                "{} recording message(s) were not streamed to the viewer at {} once it was \
+                 gone; the recording file holds them all",
+                self.missed.load(Ordering::Relaxed),
+                self.url
+            );
             // Rerun's gRPC client flushes without a deadline when dropped: a viewer that
             // stopped answering but kept its connection open would hold the run's end for
             // ever. The client of a lost viewer is leaked instead (the process is ending).
