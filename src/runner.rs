@@ -17,6 +17,7 @@ mod table;
 use cache::{from_cache, lock_cache};
 use drive::{drive, progress_bar};
 pub use outputs::Outputs;
+use outputs::first_of;
 pub use recorder::app_id;
 use recorder::{open_recorder, write_strain_picture};
 use resume::{ResumeFile, resumed_outputs};
@@ -96,6 +97,9 @@ pub struct Session<D: Dim> {
     use_cache: bool,
     /// Held while this session forms a packing that others may be waiting for.
     cache_lock: Option<CacheLock>,
+    /// The packing cache could not be written (also warned as an event): a headless run
+    /// stops with this error, the explorer goes on.
+    pub(crate) cache_failure: Option<String>,
 }
 
 impl<D: Dim> Session<D> {
@@ -144,6 +148,7 @@ impl<D: Dim> Session<D> {
             ckpt_saved: from_checkpoint,
             use_cache,
             cache_lock,
+            cache_failure: None,
         };
         s.log_setup()?;
         let mut s = s;
@@ -303,10 +308,16 @@ impl<D: Dim> Session<D> {
                 "compacted packing saved to {}",
                 path.display()
             ))),
-            Err(e) => self.protocol.events.push(Event::warning(format!(
-                "warning: could not save the checkpoint {}: {e}",
-                path.display()
-            ))),
+            Err(e) => {
+                let text = format!(
+                    "cannot save the compacted packing to the cache {}: {e}",
+                    path.display()
+                );
+                self.protocol
+                    .events
+                    .push(Event::warning(format!("warning: {text}")));
+                self.cache_failure = Some(text);
+            }
         }
     }
 
@@ -359,7 +370,7 @@ impl<D: Dim> Session<D> {
         let report = StageReport::measure(p, wall, pss, wants);
         if let Some(m) = &mut self.metrics {
             m.write(&report.metrics)
-                .context("cannot write the metrics file")?;
+                .with_context(|| format!("cannot write {}", m.path().display()))?;
         }
         if let Some(d) = &mut self.dumper
             && p.scene.file.record.should_dump(p.stage, last)
@@ -370,7 +381,7 @@ impl<D: Dim> Session<D> {
                 mass_loss: p.mass_loss(),
             };
             d.dump(&p.world, info, p.measured_box())
-                .with_context(|| format!("cannot write the dumps in {}", d.dir().display()))?;
+                .context("cannot write the dumps")?;
         }
         let first_band =
             report.band.as_ref().is_some_and(|b| b.detected) && !self.summary.shear_band.detected;
@@ -478,9 +489,9 @@ pub fn run_keep(mut scene: Scene, opts: &RunOptions, stop: &AtomicBool) -> Resul
     let recording_id = resume.as_ref().and_then(|f| f.recording_id.as_deref());
     let recorder = open_recorder(&scene, opts, &outputs, live, segment, recording_id)?;
     let threads = if opts.threads > 0 {
-        opts.threads
+        crate::threads::capped(opts.threads, "--threads")
     } else {
-        scene.file.time.threads
+        crate::threads::capped(scene.file.time.threads, "time.threads")
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -558,14 +569,18 @@ fn run_dim<D: Dim>(job: RunJob<'_>) -> Result<Finished> {
     }
     s.summary.wall_time_s = s.start.elapsed().as_secs_f64();
     s.summary.steps = s.protocol.world.steps;
-    s.summary
-        .write(&outputs.summary)
-        .with_context(|| format!("cannot write {}", outputs.summary.display()))?;
-    if let Some(rec) = &s.recorder {
-        rec.flush()?;
-    }
-    write_strain_picture(&s, outputs)?;
-    result?;
+    // Every closing write is tried, even after a failure (what can still be written is), and
+    // the first failure is the error, the later ones added to it.
+    let closing = [
+        s.summary
+            .write(&outputs.summary)
+            .with_context(|| format!("cannot write {}", outputs.summary.display())),
+        s.recorder
+            .as_ref()
+            .map_or(Ok(()), |rec| rec.finish_file().map_err(anyhow::Error::from)),
+        write_strain_picture(&s, outputs),
+    ];
+    first_of(std::iter::once(result).chain(closing))?;
     if let Some(f) = &s.protocol.failure {
         bail!("the run stopped: {f} (the outputs hold every completed stage)");
     }

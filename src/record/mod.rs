@@ -47,6 +47,7 @@ mod live;
 pub mod picture;
 pub mod planes;
 mod recorder;
+pub mod rrd_file;
 mod world;
 
 pub use crate::measure::{Histogram, StrainGrid};
@@ -57,6 +58,7 @@ pub use guides::{BandOverlay, Guides, guide_paths, k_active, phi_from_k};
 pub use live::{DEFAULT_CONNECT_URL, DEFAULT_SERVE_PORT, Live, LiveSink};
 pub use planes::BandPlanes;
 pub use recorder::{ColorRanges, EventLevel, Recorder, SetupData, StageData};
+pub use rrd_file::{RrdFile, RrdFileHandle, RrdTarget};
 
 /// Entity paths of the recording (without the leading `/`).
 pub mod paths {
@@ -120,6 +122,10 @@ pub enum RecordError {
     /// Pending data could not be written out.
     #[error("flushing the recording failed: {0}")]
     Flush(#[from] rerun::sink::SinkFlushError),
+    /// The `.rrd` file could not be written (its name and the OS error), or a flush did not
+    /// end in time.
+    #[error("{0}")]
+    Write(String),
     /// Inputs of a stage disagree with each other (a bug in the caller).
     #[error("inconsistent stage data: {0}")]
     Mismatch(String),

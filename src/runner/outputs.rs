@@ -124,7 +124,7 @@ impl Outputs {
     pub fn write_scene(&self, scene: &Scene) -> Result<()> {
         let text = crate::provenance::scene_toml(scene)
             .context("cannot write the resolved scene as TOML")?;
-        std::fs::write(&self.scene, text)
+        crate::protocol::write_atomically(&self.scene, text.as_bytes())
             .with_context(|| format!("cannot write {}", self.scene.display()))
     }
 
@@ -138,4 +138,28 @@ impl Outputs {
             .map(Some)
             .with_context(|| format!("cannot write the dumps in {}", self.dump_dir.display()))
     }
+}
+
+/// The first error of `results`, if any, with every later one added to its message (a full
+/// disk fails every write after the first; the first names what failed first).
+pub(super) fn first_of(results: impl IntoIterator<Item = Result<()>>) -> Result<()> {
+    let mut errors = results.into_iter().filter_map(Result::err);
+    let Some(first) = errors.next() else {
+        return Ok(());
+    };
+    let mut said = vec![format!("{first:#}")];
+    for e in errors {
+        let text = format!("{e:#}");
+        if !said.contains(&text) {
+            said.push(text);
+        }
+    }
+    let later = &said[1..];
+    if later.is_empty() {
+        return Err(first);
+    }
+    Err(anyhow::anyhow!(
+        "{first:#} (then also: {})",
+        later.join("; ")
+    ))
 }
