@@ -4,12 +4,14 @@
 //! zones on top. The strain is fitted per grain as in a run and the bands are sought on its
 //! non-affine part, as a run does.
 //!
-//! Each of these fails on a band search that reads the *total* strain (the measurement before
-//! the non-affine strain): there the compaction alone gives γmax ≈ 0.125 everywhere, and a zone
-//! of simple shear γ = 0.12 at 56° *lowers* γmax inside it (its shear partly cancels the
-//! compaction's: 0.073 against 0.125), so the bands below are not found at all; and the depth
-//! gradient and the wall layers, read on a γmax that grows with the compaction, gave the flat
-//! "bands" of the free surface.
+//! Five of these fail on the band search that read the *total* strain (the measurement before
+//! the non-affine strain; run against it with its 3 d̄ fit): there the compaction alone gives
+//! γmax ≈ 0.125 everywhere, and a zone of simple shear γ = 0.12 at 56° *lowers* γmax inside it
+//! (its shear partly cancels the compaction's: 0.073 against 0.125), so the single bands, the
+//! conjugate pair, the band in the 20-grain box and the 3D planes were not found; and the
+//! depth gradient under a free surface gave a flat false band. The uniform compaction and the
+//! wall layers passed there too: they guard against a search that sees bands where there are
+//! none.
 //!
 //! A zone of width `w` along the unit direction `t` (normal `n`) through `c` displaces a grain
 //! at `p` (after the compaction) by `γ clamp((p − c)·n, −w/2, w/2) t`: simple shear γ inside

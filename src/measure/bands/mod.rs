@@ -73,6 +73,9 @@ pub struct BandOptions {
     pub wall_layer_grains: f64,
     /// Most bands reported.
     pub max_bands: usize,
+    /// A band after the first needs at least this fraction of the first band's excess over
+    /// its background.
+    pub min_relative_excess: f64,
     /// A found band's grains are set aside over its visible width and this many mean
     /// diameters more on each side (the fit's reach), before the next band is sought.
     pub mask_margin_grains: f64,
@@ -91,6 +94,7 @@ impl Default for BandOptions {
             max_thickness_fraction: 0.75,
             wall_layer_grains: 0.0,
             max_bands: 8,
+            min_relative_excess: 0.25,
             mask_margin_grains: 2.0,
         }
     }
@@ -278,6 +282,16 @@ pub fn bands_and_localisation<D: Dim>(
         let Some((family, line)) = search.next(&active, &candidates) else {
             break;
         };
+        // A band after the first must carry a good part of the first's excess: what remains
+        // once the bands are set aside is the matrix's own fluctuation.
+        let excess = line.peak - line.background;
+        if let Some(first) = bands
+            .first()
+            .map(|b: &Band| b.peak_strain - b.background_strain)
+            && excess < opts.min_relative_excess * first
+        {
+            break;
+        }
         let mut sec = search.section(family, &active);
         profile::mask(&mut sec, &line, opts.mask_margin_grains * mean_diameter);
         active = sec.active;

@@ -550,7 +550,8 @@ fn resolved_widths(
 }
 
 /// The longest run along the band (its half-maximum strip) where the strain, averaged over
-/// windows of `4 h`, stays above `half`; `None` if the strip holds no points.
+/// windows of `6 h`, stays above `half`, gaps no longer than the band's FWHM bridged; `None`
+/// if the strip holds no points.
 fn along_extent(sec: &Section, line: &Line, half: f64, h: f64) -> Option<[f64; 2]> {
     let (t, n) = line.axes();
     let bin = 2.0 * h;
@@ -579,19 +580,30 @@ fn along_extent(sec: &Section, line: &Line, half: f64, h: f64) -> Option<[f64; 2
             ww == 0.0 || ss / ww > half
         })
         .collect();
-    let (mut best, mut start) = ((0, 0), None);
+    // The runs above half, a gap no longer than the band's width bridged: a band is continuous
+    // at the scale of its width, and a dip along it shorter than that (a crossing with its
+    // conjugate, a grain-scale fluctuation) does not end it.
+    let bridge = (line.fwhm / bin).floor().max(1.0) as usize;
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    let mut start = None;
     for (b, up) in above.iter().copied().chain([false]).enumerate() {
         match (up, start) {
             (true, None) => start = Some(b),
             (false, Some(s0)) => {
-                if b - s0 > best.1 - best.0 {
-                    best = (s0, b);
+                match runs.last_mut() {
+                    Some(last) if s0 - last.1 <= bridge => last.1 = b,
+                    _ => runs.push((s0, b)),
                 }
                 start = None;
             }
             _ => {}
         }
     }
+    let best =
+        runs.iter().copied().fold(
+            (0, 0),
+            |best, r| if r.1 - r.0 > best.1 - best.0 { r } else { best },
+        );
     (best.1 > best.0).then_some([lo + best.0 as f64 * bin, lo + best.1 as f64 * bin])
 }
 
