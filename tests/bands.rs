@@ -18,7 +18,7 @@ use glam::{DMat3, DVec2, DVec3};
 use psdem::math::{D2, D3};
 use psdem::measure::bands::{Band, BandOptions, BandShape, find_bands};
 use psdem::measure::{grain_shear, non_affine_tensors, strain_fit_diameters};
-use synthetic::{lattice_2d, rng};
+use synthetic::{check, check_within, lattice_2d, plane_zone, rng, slip, zone_2d};
 
 /// The box's deformation under the uniform shortening, 2D and 3D: the homogeneous deformation
 /// the non-affine strain is taken relative to.
@@ -37,22 +37,8 @@ fn lattice_3d(n: usize, seed: u64) -> Vec<DVec3> {
 
 /// Uniform vertical shortening of every field (the compaction of a dissolving packing).
 const SHORTENING: f64 = 0.02;
-/// Slip per unit thickness inside a zone.
-const GAMMA: f64 = 0.12;
 /// Amplitude of the random non-affine displacement of each grain (in grain diameters).
 const NOISE: f64 = 0.004;
-
-/// The slip of a zone of width `w` at signed distance `d` from its mid-surface.
-fn slip(d: f64, w: f64) -> f64 {
-    GAMMA * d.clamp(-0.5 * w, 0.5 * w)
-}
-
-/// A 2D zone through `c` rising at `angle_deg` (0–180, from +x) of width `w`.
-fn zone_2d(p: DVec2, c: DVec2, angle_deg: f64, w: f64) -> DVec2 {
-    let (s, co) = angle_deg.to_radians().sin_cos();
-    let (t, n) = (DVec2::new(co, s), DVec2::new(-s, co));
-    t * slip((p - c).dot(n), w)
-}
 
 /// The current positions: the reference shortened vertically, displaced by `zones`, plus noise.
 fn moved_2d(pos: &[DVec2], seed: u64, zones: impl Fn(DVec2) -> DVec2) -> Vec<DVec2> {
@@ -92,31 +78,6 @@ fn bands_3d(pos: &[DVec3], moved: &[DVec3], n: usize) -> Vec<Band> {
         1.0,
         &BandOptions::default(),
     )
-}
-
-/// Asserts that `b` is a band at `angle` (acute, from the horizontal) of FWHM `width`, within
-/// 2° and 1 grain, rising towards `rises`.
-fn check(b: &Band, angle: f64, width: f64, rises: &str, all: &[Band]) {
-    check_within(b, (angle, 2.0), width, rises, all);
-}
-
-/// [`check`] with the angle's tolerance given.
-fn check_within(b: &Band, (angle, tol): (f64, f64), width: f64, rises: &str, all: &[Band]) {
-    assert!(
-        (b.angle_deg - angle).abs() <= tol,
-        "angle {} against {angle}: {all:#?}",
-        b.angle_deg
-    );
-    assert!(
-        (b.thickness_grains - width).abs() <= 1.0,
-        "FWHM {} against {width}: {all:#?}",
-        b.thickness_grains
-    );
-    assert!(
-        b.visible_thickness_grains >= b.thickness_grains,
-        "the visible width includes the half-maximum width: {b:?}"
-    );
-    assert_eq!(b.rises_towards(), rises, "{all:#?}");
 }
 
 #[test]
@@ -205,17 +166,6 @@ fn uniform_compaction_has_no_band() {
     let moved = moved_3d(&pos, 12, |_| DVec3::ZERO);
     let found = bands_3d(&pos, &moved, 20);
     assert!(found.is_empty(), "{found:#?}");
-}
-
-/// A 3D plane through the box centre dipping `dip` towards the horizontal azimuth `az_deg`.
-fn plane_zone(p: DVec3, centre: DVec3, dip: f64, az_deg: f64, w: f64) -> DVec3 {
-    let (s, c) = dip.to_radians().sin_cos();
-    let (sa, ca) = az_deg.to_radians().sin_cos();
-    // Up the dip: horizontal along the azimuth and up; the normal: its perpendicular in the
-    // vertical plane of the azimuth.
-    let t = DVec3::new(c * ca, c * sa, s);
-    let n = DVec3::new(-s * ca, -s * sa, c);
-    t * slip((p - centre).dot(n), w)
 }
 
 #[test]

@@ -27,34 +27,12 @@ use glam::{DMat3, DVec2, DVec3};
 use psdem::math::{D2, D3};
 use psdem::measure::bands::{Band, BandOptions, BandShape, find_bands};
 use psdem::measure::{non_affine_tensors, strain_fit_diameters};
-use synthetic::{lattice_2d, lattice_3d, rng};
+use synthetic::{GAMMA, check, lattice_2d, lattice_3d, plane_zone, rng, zone_2d};
 
 /// The height after the compaction, per unit of height before (ε_v = 0.25).
 const HEIGHT: f64 = 0.75;
-/// Slip per unit thickness inside a zone.
-const GAMMA: f64 = 0.12;
 /// Amplitude of the random non-affine displacement of each grain (in grain diameters).
 const NOISE: f64 = 0.02;
-
-fn slip(d: f64, w: f64) -> f64 {
-    GAMMA * d.clamp(-0.5 * w, 0.5 * w)
-}
-
-/// A 2D zone through `c` rising at `angle_deg` (0–180, from +x) of width `w`.
-fn zone_2d(p: DVec2, c: DVec2, angle_deg: f64, w: f64) -> DVec2 {
-    let (s, co) = angle_deg.to_radians().sin_cos();
-    let (t, n) = (DVec2::new(co, s), DVec2::new(-s, co));
-    t * slip((p - c).dot(n), w)
-}
-
-/// A 3D plane through `centre` dipping `dip` towards the horizontal azimuth `az_deg`.
-fn plane_zone(p: DVec3, centre: DVec3, dip: f64, az_deg: f64, w: f64) -> DVec3 {
-    let (s, c) = dip.to_radians().sin_cos();
-    let (sa, ca) = az_deg.to_radians().sin_cos();
-    let t = DVec3::new(c * ca, c * sa, s);
-    let n = DVec3::new(-s * ca, -s * sa, c);
-    t * slip((p - centre).dot(n), w)
-}
 
 /// The reference compacted by `compact`, then displaced by `zones` (of the compacted
 /// position), plus noise.
@@ -107,22 +85,6 @@ fn bands_3d(pos: &[DVec3], moved: &[DVec3], size: DVec3) -> Vec<Band> {
 /// The box's deformation under the uniaxial compaction in 2D.
 fn compacted() -> DMat3 {
     DMat3::from_diagonal(DVec3::new(1.0, HEIGHT, 1.0))
-}
-
-/// Asserts that `b` is a band at `angle` (acute, from the horizontal) of FWHM `width`, within
-/// 2° and 1 grain, rising towards `rises`.
-fn check(b: &Band, angle: f64, width: f64, rises: &str, all: &[Band]) {
-    assert!(
-        (b.angle_deg - angle).abs() <= 2.0,
-        "angle {} against {angle}: {all:#?}",
-        b.angle_deg
-    );
-    assert!(
-        (b.thickness_grains - width).abs() <= 1.0,
-        "FWHM {} against {width}: {all:#?}",
-        b.thickness_grains
-    );
-    assert_eq!(b.rises_towards(), rises, "{all:#?}");
 }
 
 #[test]
