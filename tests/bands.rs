@@ -201,7 +201,7 @@ fn a_3d_plane_13_grains_wide_in_the_paper_box() {
     // Known limit: a plane filling two thirds of a 20-grain box is found 4.6° too shallow
     // (51.4°; the 2D band of the same size within 2°): the few grains outside it, in two
     // corner wedges, leave its orientation weakly defined, and neither the two-level strip
-    // refinement over ±8° nor the non-affine strain moves it. Its width is right. A plane 6
+    // refinement widened to ±8° (tried) nor the non-affine strain moves it. Its width is right. A plane 6
     // grains wide in the same box is found within 2° (`tests/bands_compaction.rs`).
     check_within(&found[0], (56.0, 5.0), 13.0, "+y", &found);
 }

@@ -376,10 +376,11 @@ pub(super) fn refine_strip(
     (best.0, best.2)
 }
 
-/// The half-span of [`refine_strip`]'s scan (deg): wide enough to recover the orientation of
-/// a band filling most of a small box, whose profile's sharpest orientation the few grains
-/// outside it pull by several degrees; narrow enough to stay clear of the conjugate set.
-pub(super) const STRIP_SPAN_DEG: f64 = 8.0;
+/// The half-span of [`refine_strip`]'s scan (deg). Widening it to 8° was tried and dropped:
+/// it did not move the one orientation known to be off (a plane filling two thirds of a box 20
+/// grains across, 51.4° for 56°), gave the same bands in the runs, and made the band
+/// measurement of a recorded `demo-2d` 25 % of its run time instead of 18.5 %.
+pub(super) const STRIP_SPAN_DEG: f64 = 3.0;
 
 /// Quantile `q` of the values.
 fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
